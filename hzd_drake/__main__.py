@@ -1,0 +1,5 @@
+import sys
+
+from hzd_drake.cli import main
+
+sys.exit(main())

@@ -1,0 +1,77 @@
+"""The command line, run as a user runs it: `python -m hzd_drake ...` in a subprocess."""
+
+import json
+import subprocess
+import sys
+import tempfile
+import unittest
+from pathlib import Path
+
+
+def run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "hzd_drake", *args], capture_output=True, text=True, cwd=cwd)
+
+
+def last_json(stdout):
+    return json.loads(stdout.strip().splitlines()[-1])
+
+
+class DescribeTest(unittest.TestCase):
+    def test_describe_subject_2(self):
+        r = run("describe", "--subject", "2", "--json")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        d = last_json(r.stdout)
+        budget = d["mass_budget_kg"]
+        parts = budget["body_segments"] + budget["prosthesis"] + budget["adapter_system_above_load_cell"]
+        self.assertAlmostEqual(d["total_mass_kg"], parts + budget["shoes_and_lift"], places=6)
+        self.assertAlmostEqual(budget["body_segments"], 75.0, places=6)
+        self.assertAlmostEqual(budget["prosthesis"] + budget["adapter_system_above_load_cell"], 10.54, places=9)
+        self.assertEqual(d["coordinates"]["paper_count_without_ground_springs"], 12)
+        self.assertEqual(d["coordinates"]["paper_count"], 14)
+        self.assertEqual(d["num_positions"], 11)
+        self.assertEqual(len(d["actuators"]), 6)
+        self.assertTrue(all(a["effort_limit_nm"] > 0 for a in d["actuators"]))
+        for key in ("bodies", "joints"):
+            self.assertIn(key, d)
+
+    def test_custom_subject(self):
+        r = run("describe", "--height", "1.65", "--mass", "60", "--sex", "female", "--json")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertEqual(last_json(r.stdout)["subject"]["height_m"], 1.65)
+
+    def test_bad_input_exits_non_zero_with_a_clear_message(self):
+        cases = [
+            (("--height", "-1", "--mass", "70", "--sex", "male"), "height must be between 1.2 and 2.2 m"),
+            (("--height", "1.7", "--mass", "70", "--sex", "robot"), "sex must be one of female, male"),
+            (("--height", "1.7", "--mass", "70"), "needs all of --height, --mass and --sex"),
+            (("--subject", "1", "--height", "1.7"), "either --subject or"),
+            (("--subject", "3"), "reference subject must be one of"),
+        ]
+        for args, message in cases:
+            with self.subTest(args=args):
+                r = run("describe", *args)
+                self.assertEqual(r.returncode, 2)
+                self.assertIn(message, r.stderr)
+                self.assertNotIn("Traceback", r.stderr)
+
+
+class ModelAndExperimentTest(unittest.TestCase):
+    def test_model_writes_the_files(self):
+        with tempfile.TemporaryDirectory() as tmp:
+            r = run("model", "--subject", "1", "--out", tmp, "--json")
+            self.assertEqual(r.returncode, 0, r.stderr)
+            files = last_json(r.stdout)["files"]
+            self.assertEqual(sorted(Path(f).name for f in files), ["subject1.urdf", "subject1_prosthesis.urdf"])
+            self.assertEqual(Path(files[0]).read_text(), (Path(__file__).parents[1] / "urdf" / Path(files[0]).name).read_text())
+
+    def test_experiment_writes_models_pictures_and_summary(self):
+        with tempfile.TemporaryDirectory() as tmp:
+            r = run("experiment", "--out", tmp, "--json")
+            self.assertEqual(r.returncode, 0, r.stderr)
+            result = last_json(r.stdout)
+            self.assertEqual(len(result["files"]), 4)
+            for figure in result["figures"]:
+                self.assertEqual(Path(figure).read_bytes()[:8], b"\x89PNG\r\n\x1a\n")
+            subjects = json.loads(Path(result["subjects"]).read_text())
+            self.assertEqual([s["subject"]["name"] for s in subjects], ["subject1", "subject2"])
+            self.assertEqual([p.name for p in Path(tmp).iterdir() if p.name.startswith(".")], [])
