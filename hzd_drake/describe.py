@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 from hzd_drake.body import body_plan
+from hzd_drake.hybrid import describe_hybrid, six_domain_walk
 from hzd_drake.model import COORDINATES, SOCKET_COORDINATES, Model
 from hzd_drake.subject import Subject
 
 
 def describe(subject: Subject) -> dict:
-    """Mass budget, coordinates (paper and Drake), bodies, joints and actuators of ``subject``."""
+    """Mass budget, coordinates (paper and Drake), bodies, joints, actuators of ``subject``'s
+    model, and the domains and edges of the six-domain hybrid system."""
     model = Model(subject)
     plant = model.plant
     plan = body_plan(subject)
@@ -63,4 +65,5 @@ def describe(subject: Subject) -> dict:
         ],
         "contact_points": list(plan.contacts),
         "dimensions_m": plan.dimensions,
+        **describe_hybrid(six_domain_walk()),
     }

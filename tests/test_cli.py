@@ -34,6 +34,16 @@ class DescribeTest(unittest.TestCase):
         for key in ("bodies", "joints"):
             self.assertIn(key, d)
 
+    def test_describe_lists_the_six_domains_and_edges(self):
+        d = last_json(run("describe", "--subject", "1", "--json").stdout)
+        contacts = {x["name"]: x["contacts"] for x in d["domains"]}
+        self.assertEqual(contacts, {"rhs": ["rh", "lt"], "rts": ["rh", "rt"], "rhl": ["rt"],
+                                    "lhs": ["rt", "lh"], "lts": ["lh", "lt"], "lhl": ["lt"]})
+        edges = [(e["from"], e["to"], e["guard"]["kind"], e["reset"]) for e in d["edges"]]
+        self.assertEqual(edges, [("rhs", "rts", "height", "impact"), ("rts", "rhl", "normal_force", "identity"),
+                                 ("rhl", "lhs", "height", "impact"), ("lhs", "lts", "height", "impact"),
+                                 ("lts", "lhl", "normal_force", "identity"), ("lhl", "rhs", "height", "impact")])
+
     def test_custom_subject(self):
         r = run("describe", "--height", "1.65", "--mass", "60", "--sex", "female", "--json")
         self.assertEqual(r.returncode, 0, r.stderr)
