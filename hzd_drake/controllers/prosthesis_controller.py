@@ -1,0 +1,189 @@
+"""The prosthesis controller of paper §IV–§V as a Drake system: one class, three modes —
+"sensor" (ID-CLF-QP with the load cell and insole, eq. (ID-CLF-QP+Ff+Fg)), "no-sensor" (the same
+QP, GRFs from the holonomic constraints) and "pd" (PD on the same outputs).
+
+:class:`ProsthesisControl` is the tick as a plain function of the sensor vectors (fast to call
+directly: tests, fuzzing, benchmarks); :class:`ProsthesisController` is the ``LeafSystem``
+running it as a periodic discrete update (111 Hz by default, §V), holding the torque in
+discrete state so the command is piecewise constant like the hardware's.
+
+Subsystem state from the sensors (§II): q̄ = (0, 0, pitch, θ_pk, θ_pa) — the base position is
+not measured and the dynamics are translation invariant — and q̄̇ = (v_x, v_z, pitch rate, θ̇_pk,
+θ̇_pa). The time-based τ of lts and lhl runs from the domain's entry, which the controller keeps
+in its state (the time the ``prosthesis_domain`` input last changed). The gait is a constructor
+argument (``gait.GaitLike``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+
+from hzd_drake import ports
+from hzd_drake.controllers.clf import ResClf
+from hzd_drake.controllers.config import load_config
+from hzd_drake.controllers.gait import controller_outputs, prosthesis_contacts
+from hzd_drake.controllers.id_clf_qp import IdClfQp
+from hzd_drake.controllers.pd import actual_output_rows, output_pd
+from hzd_drake.controllers.safety import SensorLimits, Status, clamp, damping_torque
+from hzd_drake.controllers.subsystem import ContactSet
+from hzd_drake.outputs import output_names
+
+CONTROLLER_MODES = ("sensor", "no-sensor", "pd")
+
+
+@dataclass(frozen=True)
+class Memory:
+    """What a tick carries to the next: the domain seen last, when it was entered, faults so far."""
+
+    domain: int = -1
+    entry_time: float = 0.0
+    faults: int = 0
+
+
+@dataclass(frozen=True)
+class Command:
+    torque: np.ndarray
+    status: Status
+    clf_value: float  # V(ξ) of the domain (NaN when the outputs could not be computed)
+    memory: Memory
+
+
+class DomainController:
+    """Everything of one domain that does not change between ticks."""
+
+    def __init__(self, model, gait, domain: str, mode: str, config, u_max, persistent: bool, solver):
+        self.name = domain
+        self.outputs = controller_outputs(model, gait, domain)
+        n1, n2 = (len(names) for names in output_names(domain, subsystem=True))
+        self.clf = ResClf(n1, n2, config.clf_epsilon, config.clf_q)
+        self.joints = [model.index(n) for n in ("theta_pk", "theta_pa")]
+        self.A_joints = actual_output_rows(self.outputs)[:, self.joints]
+        self.contacts = ContactSet(model, prosthesis_contacts(domain))
+        self.qp = None if mode == "pd" else IdClfQp(
+            model.num_positions, model.actuation_matrix(), u_max, self.contacts, mode, config,
+            persistent=persistent, solver=solver)
+
+    def nu_pd(self, s, config) -> np.ndarray:
+        """ν_pd of §IV with magnitudes as gains: −(k_v y₁ ; k_p y₂ + k_d ẏ₂ + k_ya ẏ₂ᵃ)."""
+        return -np.concatenate([config.k_v * s.y1, config.k_p * s.y2 + config.k_d * s.y2_dot + config.k_ya * s.y2a_dot])
+
+
+class ProsthesisControl:
+    """The controller tick (module docstring). ``tick`` never raises on sensor values and always
+    returns a finite torque within ±u_max (the model's effort limits)."""
+
+    def __init__(self, model, gait, mode: str = "sensor", config=None, *, persistent: bool = True,
+                 solver: str | None = None):
+        if mode not in CONTROLLER_MODES:
+            raise ValueError(f"unknown controller mode {mode!r}; modes: {CONTROLLER_MODES}")
+        self.model, self.mode = model, mode
+        self.config = load_config() if config is None else config
+        self.u_max = model.effort_limits()
+        self.limits = SensorLimits(self.config)
+        self.domains = [DomainController(model, gait, d, mode, self.config, self.u_max, persistent, solver)
+                        for d in ports.DOMAIN_NAMES]
+        self.last = None  # (OutputState, QpSolution or None) of the last tick, for tests
+
+    def state(self, encoders, imu) -> tuple[np.ndarray, np.ndarray]:
+        """(q̄, q̄̇) from the encoders and the IMU (module docstring)."""
+        m = self.model
+        q, v = np.zeros(m.num_positions), np.zeros(m.num_positions)
+        pitch, knee, ankle = (m.index(n) for n in ("qbar_pitch", "theta_pk", "theta_pa"))
+        q[[pitch, knee, ankle]] = imu[0], encoders[0], encoders[1]
+        v[[m.index("qbar_x"), m.index("qbar_z"), pitch, knee, ankle]] = imu[2], imu[3], imu[1], encoders[2], encoders[3]
+        return q, v
+
+    def tick(self, t: float, encoders, imu, load_cell, insole, domain, memory: Memory = Memory()) -> Command:
+        index = _domain_index(domain)
+        entry = memory.entry_time if index == memory.domain else float(t)
+        memory = Memory(index, entry, memory.faults)
+        status, torque, value = self._compute(float(t) - entry, encoders, imu, load_cell, insole, index)
+        faults = memory.faults + (status != Status.OK)
+        return Command(clamp(torque, self.u_max), status, value, Memory(index, entry, faults))
+
+    def _compute(self, t_in_domain, encoders, imu, load_cell, insole, index):
+        """(status, torque, V) down the fallback ladder of ``safety``."""
+        self.last = None
+        if not self.limits.state_ok(encoders, imu):
+            return Status.BAD_STATE, damping_torque(self.config, encoders, self.u_max), np.nan
+        if index < 0:
+            return Status.BAD_DOMAIN, damping_torque(self.config, encoders, self.u_max), np.nan
+        d = self.domains[index]
+        q, v = self.state(encoders, imu)
+        s = d.outputs.evaluate(q, v, t_in_domain)
+        xi = d.clf.xi(s.y1, s.y2, s.y2_dot)
+        if not (np.all(np.isfinite(xi)) and np.all(np.isfinite(s.J)) and np.all(np.isfinite(s.Jdot_v))):
+            return Status.BAD_OUTPUT, damping_torque(self.config, encoders, self.u_max), np.nan
+        value = d.clf.V(xi)
+        pd = output_pd(s, d.A_joints, self.config, self.u_max)
+        if d.qp is None:
+            return Status.OK, pd, value
+        if self.mode == "sensor" and not self.limits.forces_ok(load_cell, insole):
+            return Status.BAD_FORCE, pd, value
+        terms = d.contacts.terms(self.model, q, v)
+        solution = d.qp.solve(terms, s, d.clf, d.nu_pd(s, self.config), np.asarray(load_cell, float),
+                              np.asarray(insole, float))
+        self.last = (s, solution, terms)
+        if not solution.success:
+            return Status.QP_FAILED, pd, value
+        return Status.OK, solution.u, value
+
+
+def _domain_index(domain) -> int:
+    """The domain input as an index into ``ports.DOMAIN_NAMES``, or −1 if it names none."""
+    x = np.asarray(domain, float).reshape(-1)
+    if x.size != 1 or not np.isfinite(x[0]) or x[0] != np.round(x[0]) or not 0 <= x[0] < len(ports.DOMAIN_NAMES):
+        return -1
+    return int(x[0])
+
+
+# Discrete state layout.
+_TORQUE, _STATUS, _CLF, _FAULTS, _DOMAIN, _ENTRY = slice(0, 2), 2, 3, 4, 5, 6
+_STATE_SIZE = 7
+
+
+class ProsthesisController(LeafSystem):
+    """Drake system of the prosthesis controller (module docstring).
+
+    Inputs (``ports``): prosthesis_encoders, thigh_imu, load_cell, insole, prosthesis_domain.
+    Outputs: prosthesis_torque (2), qp_status (1, a ``safety.Status``), clf_value (1),
+    fault_count (1). ``period`` defaults to 1 / config.rate_hz.
+    """
+
+    def __init__(self, model, gait, mode: str = "sensor", config=None, period: float | None = None, **kw):
+        super().__init__()
+        self.control = ProsthesisControl(model, gait, mode, config, **kw)
+        period = 1.0 / self.control.config.rate_hz if period is None else float(period)
+        if not (np.isfinite(period) and period > 0):
+            raise ValueError(f"controller period must be > 0, got {period}")
+        self.period = period
+        self._inputs = [self.DeclareVectorInputPort(name, size) for name, size in (
+            (ports.ENCODERS, ports.ENCODERS_SIZE), (ports.IMU, ports.IMU_SIZE),
+            (ports.LOAD_CELL, ports.LOAD_CELL_SIZE), (ports.INSOLE, ports.INSOLE_SIZE), (ports.DOMAIN, 1))]
+        initial = np.zeros(_STATE_SIZE)
+        initial[_DOMAIN] = -1.0
+        self._state = self.DeclareDiscreteState(initial)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        for name, size, rows in ((ports.PROSTHESIS_TORQUE, ports.PROSTHESIS_TORQUE_SIZE, _TORQUE),
+                                 ("qp_status", 1, _STATUS), ("clf_value", 1, _CLF), ("fault_count", 1, _FAULTS)):
+            self.DeclareVectorOutputPort(name, size, self._reader(rows), {self.xd_ticket()})
+
+    def _reader(self, rows):
+        def output(context, out: BasicVector):
+            out.SetFromVector(np.atleast_1d(context.get_discrete_state(self._state).get_value()[rows]))
+        return output
+
+    def _update(self, context, discrete_state):
+        x = context.get_discrete_state(self._state).get_value()
+        memory = Memory(int(x[_DOMAIN]), float(x[_ENTRY]), int(x[_FAULTS]))
+        values = [port.Eval(context) for port in self._inputs]
+        command = self.control.tick(context.get_time(), *values, memory=memory)
+        new = np.empty(_STATE_SIZE)
+        new[_TORQUE] = command.torque
+        new[_STATUS], new[_CLF] = float(command.status), command.clf_value
+        new[_FAULTS], new[_DOMAIN], new[_ENTRY] = command.memory.faults, command.memory.domain, command.memory.entry_time
+        discrete_state.get_mutable_vector(self._state).SetFromVector(new)
+        return EventStatus.Succeeded()

@@ -1,0 +1,328 @@
+"""Sensor models of the AMPRO3 prosthesis (paper §V) as discrete-time Systems, and the one
+configuration file of the stations (``config/sensors.yaml``).
+
+Each sensor samples the plant at its own period (a periodic discrete update; the first sample
+at initialization), holds the reading between samples, and also outputs the noise-free,
+lag-free quantity on ``truth`` for logging. Noise is a pure function of (seed, sample index),
+so a run is reproducible whatever the Simulator does in between.
+
+What each one measures (``hzd_drake.ports`` layouts):
+
+* encoders: θ_pk, θ_pa quantized to the joint-side count; the rate as the drive reports it —
+  the difference of two quantized positions over one drive period.
+* thigh IMU: pitch, pitch rate and (v_x, v_z) of the socket frame q̄_B (paper §II: the base
+  coordinates of the prosthesis subsystem "are measured by an IMU"), plus bias and noise. The
+  IMU sits on the iWalk; the socket weld gives it the socket's orientation.
+* load cell: F_f of eq. (2), the weld's reaction force in the load-cell (socket) frame.
+* insole: F_gz, M_gy on the prosthesis foot, measured inside the shoe above the ground spring
+  (§II) — the force the foot receives through the ``right_ground_spring`` joint — with a
+  moving average over N scans (the AMPRO3 pipeline's lag).
+"""
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.common.yaml import yaml_load_typed
+from pydrake.multibody.math import SpatialForce
+from pydrake.systems.framework import LeafSystem
+
+from hzd_drake import ports
+from hzd_drake.model import Model
+
+CONFIG_PATH = Path(__file__).parent / "config" / "sensors.yaml"
+INSOLE_JOINT = "right_ground_spring"
+"""The shoe's spring joint: its parent frame on the prosthesis foot is the insole point,
+directly under the ankle axis; the force through it is what the insole feels."""
+
+
+# -- configuration ----------------------------------------------------------------------------
+@dataclass
+class EncoderConfig:
+    counts_per_rev: float = 400000.0
+    period_s: float = 0.001
+
+
+@dataclass
+class ImuConfig:
+    period_s: float = 0.004
+    pitch_noise_rad: float = 0.0
+    pitch_rate_noise_rad_s: float = 0.0
+    velocity_noise_m_s: float = 0.0
+    pitch_bias_rad: float = 0.0
+    pitch_rate_bias_rad_s: float = 0.0
+    seed: int = 11
+
+
+@dataclass
+class LoadCellConfig:
+    period_s: float = 0.001
+    force_noise_n: float = 0.0
+    moment_noise_nm: float = 0.0
+    seed: int = 12
+
+
+@dataclass
+class InsoleConfig:
+    scan_period_s: float = 0.002
+    average_scans: int = 1
+    force_noise_n: float = 0.0
+    moment_noise_nm: float = 0.0
+    seed: int = 13
+
+
+@dataclass
+class ProsthesisTrackerConfig:
+    period_s: float = 1.0 / 111.0
+    on_n: float = 60.0
+    off_n: float = 25.0
+    unload_fraction: float = 0.6
+    lts_fraction: float = 0.19
+    nominal_stride_s: float = 1.1
+    debounce_s: float = 0.009
+    min_dwell_s: float = 0.03
+
+
+@dataclass
+class TrueTrackerConfig:
+    period_s: float = 0.001
+    on_n: float = 10.0
+    off_n: float = 2.0
+    debounce_s: float = 0.003
+    min_dwell_s: float = 0.01
+
+
+@dataclass
+class SafetyConfig:
+    period_s: float = 0.001
+    missed_messages: float = 2.0
+    torque_limit_nm: list[float] = field(default_factory=lambda: [140.0, 160.0])
+    slew_nm_per_s: float = 5000.0
+    fault_damping_nm_s_per_rad: float = 2.0
+
+
+@dataclass
+class StationConfig:
+    """All station parameters; ``config/sensors.yaml`` holds the values and their sources."""
+
+    encoders: EncoderConfig = field(default_factory=EncoderConfig)
+    imu: ImuConfig = field(default_factory=ImuConfig)
+    load_cell: LoadCellConfig = field(default_factory=LoadCellConfig)
+    insole: InsoleConfig = field(default_factory=InsoleConfig)
+    prosthesis_tracker: ProsthesisTrackerConfig = field(default_factory=ProsthesisTrackerConfig)
+    true_tracker: TrueTrackerConfig = field(default_factory=TrueTrackerConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+
+
+def load_config(path: Path | str = CONFIG_PATH) -> StationConfig:
+    """The station configuration from a YAML file (unknown keys are an error)."""
+    return yaml_load_typed(schema=StationConfig, filename=str(path))
+
+
+def noiseless(config: StationConfig) -> StationConfig:
+    """The same rates and filters without noise or bias: for checks against exact values."""
+    return replace(
+        config,
+        imu=replace(config.imu, pitch_noise_rad=0.0, pitch_rate_noise_rad_s=0.0, velocity_noise_m_s=0.0,
+                    pitch_bias_rad=0.0, pitch_rate_bias_rad_s=0.0),
+        load_cell=replace(config.load_cell, force_noise_n=0.0, moment_noise_nm=0.0),
+        insole=replace(config.insole, force_noise_n=0.0, moment_noise_nm=0.0),
+    )
+
+
+def gaussian(seed: int, sample: int, scale) -> np.ndarray:
+    """Zero-mean noise of standard deviations ``scale`` for sample number ``sample``."""
+    scale = np.asarray(scale, dtype=float)
+    return np.random.default_rng((seed, sample)).normal(size=scale.shape) * scale
+
+
+# -- truth: what each sensor would read if it were perfect ------------------------------------
+def _planar(force: SpatialForce) -> np.ndarray:
+    """(f_x, f_z, m) of a spatial force; m about −y, the sign of the planar pitch angles."""
+    return np.array([force.translational()[0], force.translational()[2], -force.rotational()[1]])
+
+
+def _joint_force(model: Model, forces: list, joint_name: str) -> SpatialForce:
+    """The reaction-force port's entry for a joint (the port is indexed by JointIndex)."""
+    return forces[int(model.plant.GetJointByName(joint_name).index())]
+
+
+def encoder_truth(model: Model, context) -> np.ndarray:
+    """[θ_pk, θ_pa, θ̇_pk, θ̇_pa]."""
+    plant = model.plant
+    joints = [plant.GetJointByName(n) for n in ("prosthesis_knee", "prosthesis_ankle")]
+    q, v = plant.GetPositions(context), plant.GetVelocities(context)
+    return np.array([q[j.position_start()] for j in joints] + [v[j.velocity_start()] for j in joints])
+
+
+def imu_truth(model: Model, context) -> np.ndarray:
+    """[pitch, pitch rate, v_x, v_z] of the socket (load-cell) frame in the world."""
+    socket = model.plant.GetBodyByName("prosthesis_socket")
+    pose = model.plant.EvalBodyPoseInWorld(context, socket)
+    velocity = model.plant.EvalBodySpatialVelocityInWorld(context, socket)
+    R = pose.rotation().matrix()
+    pitch = np.arctan2(R[2, 0], R[0, 0])  # rotation about −y
+    return np.array([pitch, -velocity.rotational()[1], velocity.translational()[0], velocity.translational()[2]])
+
+
+def load_cell_truth(model: Model, forces: list) -> np.ndarray:
+    """F_f = [f_x, f_z, m]: the same quantity as ``Model.socket_reaction``, from the port value."""
+    return _planar(_joint_force(model, forces, "socket"))
+
+
+def insole_truth(model: Model, context, forces: list) -> np.ndarray:
+    """[F_gz, M_gy]: force and pitch moment the shoe sole exerts on the prosthesis foot, about
+    the insole point P (the spring joint's frame on the foot), in the foot (insole) frame.
+
+    The reaction-force port gives F on the sole at the joint's child frame Jc, expressed in Jc;
+    in Drake 1.51 it is the whole force through the joint — constraint force plus the spring
+    and damper along the axis (verified in tests/test_sensors.py against the sole's free body) —
+    so nothing is added. The foot receives −F; shifted from Jc to P by the (axial) offset
+    p_PJc: M_P = M_Jc + p_PJc × f. A pressure insole senses the normal force, so F_gz is along
+    the insole normal (foot z), equal to the vertical force when the foot is flat."""
+    joint = model.plant.GetJointByName(INSOLE_JOINT)
+    on_sole = _joint_force(model, forces, INSOLE_JOINT)
+    X_PJc = joint.frame_on_child().CalcPose(context, joint.frame_on_parent())
+    f_P = -X_PJc.rotation().multiply(on_sole.translational())  # on the foot, in P
+    m_P = -X_PJc.rotation().multiply(on_sole.rotational()) + np.cross(X_PJc.translation(), f_P)
+    return np.array([f_P[2], -m_P[1]])
+
+
+# -- sensor systems -----------------------------------------------------------------------------
+class _SampledSensor(LeafSystem):
+    """Samples ``_truth`` every ``period`` into its discrete state (``_sample`` turns truth
+    into a reading); outputs the reading on ``port_name`` and the truth on ``truth``.
+    Inputs: the plant ``state`` and, if ``reactions``, the plant's ``reaction_forces``."""
+
+    def __init__(self, model: Model, port_name: str, size: int, period: float, num_state: int, reactions: bool):
+        super().__init__()
+        self.model = model
+        self.period = period
+        self._scratch = model.plant.CreateDefaultContext()
+        self._state_port = self.DeclareVectorInputPort("state", model.plant.num_multibody_states())
+        self._forces_port = (
+            self.DeclareAbstractInputPort("reaction_forces", AbstractValue.Make([SpatialForce()]))
+            if reactions else None
+        )
+        self.DeclareDiscreteState(num_state)
+        self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
+        self.DeclareVectorOutputPort(port_name, size, self._output, {self.xd_ticket()})
+        self.DeclareVectorOutputPort("truth", size, lambda c, out: out.SetFromVector(self.truth(c)))
+
+    def _plant_context(self, context):
+        self.model.plant.SetPositionsAndVelocities(self._scratch, self._state_port.Eval(context))
+        return self._scratch
+
+    def _forces(self, context) -> list:
+        return self._forces_port.Eval(context)
+
+    def _sample_index(self, context) -> int:
+        return int(round(context.get_time() / self.period))
+
+    def _update(self, context, discrete_state):
+        x = context.get_discrete_state_vector().CopyToVector()
+        discrete_state.set_value(self._sample(context, x))
+
+    def _initialize(self, context, discrete_state):
+        discrete_state.set_value(self._first_sample(context))
+
+    def _first_sample(self, context) -> np.ndarray:
+        return self._sample(context, context.get_discrete_state_vector().CopyToVector())
+
+    def _output(self, context, output):
+        output.SetFromVector(self._reading(context.get_discrete_state_vector().CopyToVector()))
+
+    def _reading(self, x: np.ndarray) -> np.ndarray:
+        return x
+
+    def truth(self, context) -> np.ndarray:
+        raise NotImplementedError
+
+    def _sample(self, context, x: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class Encoders(_SampledSensor):
+    """Joint encoders read by the ELMO drives (§V): quantized angles; rate = difference of the
+    last two quantized angles over the drive period (what a drive without a velocity filter
+    reports; its resolution is one count per period, 2π/counts/period)."""
+
+    def __init__(self, model: Model, config: EncoderConfig):
+        self.resolution = 2 * np.pi / config.counts_per_rev
+        super().__init__(model, ports.ENCODERS, ports.ENCODERS_SIZE, config.period_s, 4, reactions=False)
+
+    def truth(self, context):
+        return encoder_truth(self.model, self._plant_context(context))
+
+    def _quantized(self, context) -> np.ndarray:
+        return np.round(self.truth(context)[:2] / self.resolution) * self.resolution
+
+    def _sample(self, context, x):
+        angles = self._quantized(context)
+        return np.concatenate([angles, (angles - x[:2]) / self.period])
+
+    def _first_sample(self, context):
+        return np.concatenate([self._quantized(context), np.zeros(2)])
+
+
+class ThighImu(_SampledSensor):
+    """Yost IMU on the iWalk (§V): socket-frame pitch, pitch rate, velocity + bias + noise."""
+
+    def __init__(self, model: Model, config: ImuConfig):
+        self.config = config
+        c = config
+        self._bias = np.array([c.pitch_bias_rad, c.pitch_rate_bias_rad_s, 0.0, 0.0])
+        self._noise = np.array([c.pitch_noise_rad, c.pitch_rate_noise_rad_s, c.velocity_noise_m_s, c.velocity_noise_m_s])
+        super().__init__(model, ports.IMU, ports.IMU_SIZE, c.period_s, ports.IMU_SIZE, reactions=False)
+
+    def truth(self, context):
+        return imu_truth(self.model, self._plant_context(context))
+
+    def _sample(self, context, x):
+        return self.truth(context) + self._bias + gaussian(self.config.seed, self._sample_index(context), self._noise)
+
+
+class LoadCell(_SampledSensor):
+    """SRI M3564F between the iWalk and the prosthesis (§V): F_f in its own frame + noise."""
+
+    def __init__(self, model: Model, config: LoadCellConfig):
+        self.config = config
+        self._noise = np.array([config.force_noise_n, config.force_noise_n, config.moment_noise_nm])
+        super().__init__(model, ports.LOAD_CELL, ports.LOAD_CELL_SIZE, config.period_s, ports.LOAD_CELL_SIZE,
+                         reactions=True)
+
+    def truth(self, context):
+        return load_cell_truth(self.model, self._forces(context))
+
+    def _sample(self, context, x):
+        return self.truth(context) + gaussian(self.config.seed, self._sample_index(context), self._noise)
+
+
+class Insole(_SampledSensor):
+    """Tactilus insole inside the prosthesis shoe (§II, §V): each scan is the truth plus noise;
+    the reading is the mean of the last ``average_scans`` scans (a delay of (N−1)/2 scans).
+    State: a ring of N scans [F_gz, M_gy], oldest first."""
+
+    def __init__(self, model: Model, config: InsoleConfig):
+        self.config = config
+        self.scans = int(config.average_scans)
+        self._noise = np.array([config.force_noise_n, config.moment_noise_nm])
+        super().__init__(model, ports.INSOLE, ports.INSOLE_SIZE, config.scan_period_s, 2 * self.scans,
+                         reactions=True)
+
+    def truth(self, context):
+        return insole_truth(self.model, self._plant_context(context), self._forces(context))
+
+    def _scan(self, context) -> np.ndarray:
+        return self.truth(context) + gaussian(self.config.seed, self._sample_index(context), self._noise)
+
+    def _sample(self, context, x):
+        return np.concatenate([x[2:], self._scan(context)])
+
+    def _first_sample(self, context):
+        return np.tile(self._scan(context), self.scans)
+
+    def _reading(self, x):
+        return x.reshape(self.scans, 2).mean(axis=0)

@@ -1,0 +1,271 @@
+"""The prosthesis controllers of paper §IV–§V on states of a human-data gait: the ID-CLF-QP's
+solution against the subsystem dynamics (eq. (2)), the CLF inequality, its KKT conditions and a
+second solver; the paper's claim that on the gait the QP returns the gait's torques; the force
+maps; the Drake system."""
+
+import unittest
+
+import numpy as np
+from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+
+from hzd_drake import human_data as hd
+from hzd_drake import ports
+from hzd_drake.controllers import (
+    ContactSet,
+    Memory,
+    ProsthesisControl,
+    ProsthesisController,
+    Status,
+    controller_outputs,
+    human_data_gait,
+    load_config,
+    prosthesis_contacts,
+    sensor_vectors,
+    surface_state,
+)
+from hzd_drake.model import Model
+from hzd_drake.subject import reference_subject
+
+MODEL = Model(reference_subject(1), subsystem=True)
+GAIT = human_data_gait(MODEL.subject, hd.subject_data(1))
+CONFIG = load_config()
+STANCE = ("rhs", "rts", "rhl", "lhs")
+TAUS = (0.1, 0.5, 0.9)
+CONTROL = {mode: ProsthesisControl(MODEL, GAIT, mode) for mode in ("sensor", "no-sensor")}
+LOAD_CELL = np.array([20.0, -450.0, 3.0])
+
+
+def index(domain):
+    return ports.DOMAIN_NAMES.index(domain)
+
+
+def insole_for(domain, total=450.0):
+    """Plausible insole readings: the load split between the domain's prosthesis contacts."""
+    contacts = ContactSet(MODEL, prosthesis_contacts(domain))
+    return contacts.insole(np.full(contacts.z_rows.size, total / max(1, contacts.z_rows.size)))
+
+
+def perturbed(domain, tau, seed):
+    """A gait state pushed off the surface (y ≠ 0), as encoders and IMU."""
+    q, v, t = surface_state(MODEL, GAIT, domain, tau)
+    encoders, imu = sensor_vectors(MODEL, q, v)
+    rng = np.random.default_rng(seed)
+    return encoders + rng.normal(scale=[0.05, 0.05, 0.5, 0.5]), imu + rng.normal(scale=[0.02, 0.2, 0.1, 0.1]), t
+
+
+def solve(control, domain, encoders, imu, t, load_cell=LOAD_CELL, insole=None):
+    insole = insole_for(domain) if insole is None else insole
+    command = control.tick(t, encoders, imu, load_cell, insole, index(domain), Memory(index(domain), 0.0, 0))
+    return command, control.last
+
+
+class GaitHelperTest(unittest.TestCase):
+    def test_surface_states_are_on_the_zero_dynamics(self):
+        for domain in ports.DOMAIN_NAMES:
+            out = controller_outputs(MODEL, GAIT, domain)
+            for tau in TAUS:
+                q, v, t = surface_state(MODEL, GAIT, domain, tau)
+                s = out.evaluate(q, v, t)
+                with self.subTest(domain=domain, tau=tau):
+                    self.assertAlmostEqual(s.tau, tau, places=12)
+                    self.assertGreater(s.tau_dot, 0.0)
+                    self.assertLess(np.abs(s.y).max(), 1e-12)
+                    self.assertLess(np.abs(s.y2_dot).max(), 1e-12)
+                    contacts = prosthesis_contacts(domain)
+                    if contacts:  # the stance foot's contacts are still
+                        self.assertLess(np.abs(MODEL.contact_jacobian(q, contacts) @ v).max(), 1e-12)
+
+    def test_phase_ranges_increase(self):
+        for domain, (start, end) in GAIT.phase_range.items():
+            self.assertLess(start, end, domain)
+
+
+class ForceMapTest(unittest.TestCase):
+    def test_socket_jacobian_is_drakes_spatial_jacobian_of_the_socket_frame(self):
+        plant, context = MODEL.plant, MODEL.plant.CreateDefaultContext()
+        socket = plant.GetFrameByName("prosthesis_socket")
+        for seed in range(3):
+            q, v, _ = surface_state(MODEL, GAIT, "rts", 0.3 * seed)
+            q[MODEL.index("qbar_pitch")] += 0.4 * seed
+            plant.SetPositions(context, q)
+            # Rows (ω, v) of the socket origin, expressed in the socket frame.
+            J = plant.CalcJacobianSpatialVelocity(context, JacobianWrtVariable.kV, socket, np.zeros(3), plant.world_frame(), socket)
+            expected = np.vstack([J[3], J[5], -J[1]])  # f_x, f_z, moment about −y
+            terms = ContactSet(MODEL, ("rh",)).terms(MODEL, q, v)
+            np.testing.assert_allclose(terms.Jf, expected, atol=1e-12)
+
+    def test_terms_match_the_models_dynamics(self):
+        contacts = ContactSet(MODEL, ("rh", "rt"))
+        q, v, _ = surface_state(MODEL, GAIT, "rts", 0.4)
+        v = v + 0.3
+        terms = contacts.terms(MODEL, q, v)
+        np.testing.assert_allclose(terms.D, MODEL.mass_matrix(q), atol=1e-12)
+        np.testing.assert_allclose(terms.H, MODEL.bias(q, v), atol=1e-10)
+        rows = [0, 1, 3]  # rh (x, z), rt z: domain_dynamics.constraint_rows
+        np.testing.assert_allclose(terms.Jh, MODEL.contact_jacobian(q, ("rh", "rt"))[rows], atol=1e-12)
+        np.testing.assert_allclose(terms.Jh_dot_v, MODEL.contact_jdot_v(q, v, ("rh", "rt"))[rows], atol=1e-10)
+
+    def test_insole_moment_of_a_toe_load_is_its_arm_times_the_force(self):
+        contacts = ContactSet(MODEL, ("rh", "rt"))
+        arm = MODEL.plant.GetFrameByName("rt").GetFixedPoseInBodyFrame().translation()[0]
+        np.testing.assert_allclose(contacts.insole([0.0, 300.0]), [300.0, arm * 300.0])
+        np.testing.assert_allclose(contacts.z_forces(contacts.insole([120.0, 300.0])), [120.0, 300.0])
+        np.testing.assert_allclose(ContactSet(MODEL, ("rt",)).z_forces([250.0, 9.0]), [250.0])
+
+
+def kkt_residuals(solution):
+    """(stationarity, primal, complementarity) of the QP from its data and Drake's duals
+    (∇f = Σ y_i ∇g_i; y ≥ 0 on an active lower bound, ≤ 0 on an active upper bound)."""
+    d, x = solution.data, solution.x
+    y_eq, y_in, y_box = solution.duals()
+    stationarity = d.hessian @ x + d.gradient - d.A_eq.T @ y_eq - d.A_in.T @ y_in - y_box
+    scale = 1.0 + np.abs(d.gradient).max()
+    primal = max(np.abs(d.A_eq @ x - d.b_eq).max(), max(0.0, (d.A_in @ x - d.b_in).max()),
+                 max(0.0, (d.lower - x).max()), max(0.0, (x - d.upper).max()))
+    finite = np.isfinite(d.lower) | np.isfinite(d.upper)
+    slack = np.minimum(np.abs(x - np.where(y_box > 0, d.lower, d.upper)), 1e6)
+    complementarity = max(np.abs(y_in * (d.A_in @ x - d.b_in)).max(), np.abs(y_box * slack)[finite].max(initial=0.0))
+    return np.abs(stationarity).max() / scale, primal, complementarity
+
+
+class IdClfQpTest(unittest.TestCase):
+    def cases(self):
+        for mode, control in CONTROL.items():
+            for domain in ports.DOMAIN_NAMES:
+                for seed, tau in enumerate(TAUS):
+                    yield mode, control, domain, perturbed(domain, tau, seed)
+
+    def test_solution_satisfies_the_subsystem_dynamics_and_the_clf_inequality(self):
+        for mode, control, domain, (encoders, imu, t) in self.cases():
+            command, (s, solution, terms) = solve(control, domain, encoders, imu, t)
+            with self.subTest(mode=mode, domain=domain, t=t):
+                self.assertEqual(command.status, Status.OK)
+                self.assertTrue(solution.success)
+                np.testing.assert_allclose(command.torque, solution.u)
+                # Eq. (2) rebuilt from the terms: D q̈ + H = B u + J_hᵀ λ + J_fᵀ F_f.
+                lam = np.zeros(terms.Jh.shape[0])
+                qp = control.domains[index(domain)].qp
+                lam[qp.free_rows] = solution.lam
+                if mode == "sensor":
+                    lam[qp.contacts.z_rows] = qp.contacts.z_forces(insole_for(domain))
+                    ff = LOAD_CELL
+                else:
+                    ff = np.zeros(3)
+                residual = terms.D @ solution.qdd + terms.H - MODEL.actuation_matrix() @ solution.u - terms.Jh.T @ lam - terms.Jf.T @ ff
+                self.assertLess(np.abs(residual).max(), 1e-8)
+                # CLF: L_F V + L_G V (J̇_y q̇ + J_y q̈) ≤ −(γ/ε) V + ζ.
+                clf = control.domains[index(domain)].clf
+                xi = clf.xi(s.y1, s.y2, s.y2_dot)
+                v_dot = clf.LfV(xi) + clf.LgV(xi) @ (s.Jdot_v + s.J @ solution.qdd)
+                self.assertLessEqual(v_dot, -clf.rate * clf.V(xi) + solution.zeta + 1e-6 * (1 + abs(v_dot)))
+                self.assertGreaterEqual(solution.zeta, -1e-9)
+                self.assertTrue(np.all(np.abs(solution.u) <= MODEL.effort_limits() + 1e-9))
+
+    def test_kkt_conditions_hold_with_the_solvers_duals(self):
+        worst = np.zeros(3)
+        for mode, control, domain, (encoders, imu, t) in self.cases():
+            _, (_, solution, _) = solve(control, domain, encoders, imu, t)
+            worst = np.maximum(worst, kkt_residuals(solution))
+        stationarity, primal, complementarity = worst
+        self.assertLess(stationarity, 1e-6)
+        self.assertLess(primal, 1e-8)
+        self.assertLess(complementarity, 1e-6)
+
+    def test_a_second_solver_and_a_rebuilt_program_give_the_same_solution(self):
+        others = {(mode, kind): ProsthesisControl(MODEL, GAIT, mode, **kw)
+                  for mode in CONTROL for kind, kw in (("clarabel", {"solver": "clarabel"}), ("rebuilt", {"persistent": False}))}
+        for mode, control, domain, (encoders, imu, t) in self.cases():
+            _, (_, reference, _) = solve(control, domain, encoders, imu, t)
+            for kind in ("clarabel", "rebuilt"):
+                _, (_, other, _) = solve(others[mode, kind], domain, encoders, imu, t)
+                with self.subTest(mode=mode, domain=domain, kind=kind):
+                    scale = 1.0 + np.abs(reference.x[:-1]).max()
+                    np.testing.assert_allclose(other.x[:-1], reference.x[:-1], atol=1e-5 * scale)
+
+
+class InverseDynamicsOnTheGaitTest(unittest.TestCase):
+    """§IV's promise, tested fairly: on the zero dynamics (y = ẏ = 0) the QP asks for
+    (ẏ₁, ÿ₂) = ν_pd, and ν_pd = −k_ya ẏ₂ᵃ there, not 0, unless k_ya = 0. So the torque the QP must
+    return is the inverse-dynamics torque of the acceleration q̈* that realizes ν_pd and keeps
+    the stance contacts still (J_c q̈* + J̇_c q̇ = μ), with the sensors reporting forces
+    consistent with eq. (2) for q̈*: pick the GRFs, then (u*, F_f) solve eq. (2) uniquely
+    ([B̄ J̄_fᵀ] is square and invertible). With k_ya = 0 (and v^d_hip the gait's) ν_pd = 0 and u*
+    is the gait's own torque — the paper's claim. The QP's answer differs from u* only by the
+    Tikhonov term σW; the tolerance 1e-3 N·m (relative to 1 + |u*|) bounds that bias.
+    """
+
+    def check(self, control):
+        for domain in ports.DOMAIN_NAMES:
+            d = control.domains[index(domain)]
+            for tau in TAUS:
+                q, v, t = surface_state(MODEL, GAIT, domain, tau)
+                s = d.outputs.evaluate(q, v, t)
+                terms = d.contacts.terms(MODEL, q, v)
+                Jc = np.vstack([s.J, CONFIG.holonomic_weight * terms.Jh])
+                mu = np.concatenate([d.nu_pd(s, control.config), np.zeros(terms.Jh.shape[0])])
+                target = mu - np.concatenate([s.Jdot_v, CONFIG.holonomic_weight * terms.Jh_dot_v])
+                qdd, *_ = np.linalg.lstsq(Jc, target, rcond=None)
+                lam = np.zeros(terms.Jh.shape[0])
+                lam[d.contacts.x_rows] = 25.0
+                lam[d.contacts.z_rows] = 500.0 / max(1, d.contacts.z_rows.size)
+                square = np.hstack([MODEL.actuation_matrix(), terms.Jf.T])
+                u_true, F_f = np.split(np.linalg.solve(square, terms.D @ qdd + terms.H - terms.Jh.T @ lam), [2])
+                encoders, imu = sensor_vectors(MODEL, q, v)
+                command, _ = solve(control, domain, encoders, imu, t, F_f, d.contacts.insole(lam[d.contacts.z_rows]))
+                with self.subTest(domain=domain, tau=tau):
+                    self.assertTrue(np.all(np.abs(u_true) < MODEL.effort_limits()))
+                    self.assertLess(np.abs(Jc @ qdd - target).max(), 1e-9)  # q̈* realizes μ exactly
+                    self.assertEqual(command.status, Status.OK)
+                    np.testing.assert_allclose(command.torque, u_true, atol=1e-3 * (1 + np.abs(u_true).max()))
+
+    def test_torques_are_the_inverse_dynamics_of_nu_pd(self):
+        self.check(CONTROL["sensor"])
+
+    def test_with_k_ya_zero_the_torques_are_the_gaits_own(self):
+        self.check(ProsthesisControl(MODEL, GAIT, "sensor", CONFIG.replace(k_ya=0.0)))
+
+
+class DrakeSystemTest(unittest.TestCase):
+    def test_ports_rate_and_piecewise_constant_torque(self):
+        q, v, t = surface_state(MODEL, GAIT, "rhl", 0.5)
+        encoders, imu = sensor_vectors(MODEL, q, v)
+        builder = DiagramBuilder()
+        controller = builder.AddSystem(ProsthesisController(MODEL, GAIT, "sensor"))
+        values = {ports.ENCODERS: encoders, ports.IMU: imu, ports.LOAD_CELL: LOAD_CELL,
+                  ports.INSOLE: insole_for("rhl"), ports.DOMAIN: [index("rhl")]}
+        for name, value in values.items():
+            source = builder.AddSystem(ConstantVectorSource(np.asarray(value, float)))
+            builder.Connect(source.get_output_port(), controller.GetInputPort(name))
+        logger = LogVectorOutput(controller.GetOutputPort(ports.PROSTHESIS_TORQUE), builder, publish_period=0.001)
+        for name in ("qp_status", "clf_value", "fault_count"):
+            self.assertEqual(controller.GetOutputPort(name).size(), 1)
+        simulator = Simulator(builder.Build())
+        simulator.AdvanceTo(0.05)
+        log = logger.FindLog(simulator.get_context())
+        self.assertAlmostEqual(controller.period, 1.0 / 111.0)
+        torque = log.data()
+        self.assertTrue(np.all(np.isfinite(torque)))
+        # Constant inputs: the same command every tick after the first (rhl's τ is state-based).
+        direct = ProsthesisControl(MODEL, GAIT, "sensor").tick(0.0, encoders, imu, LOAD_CELL, insole_for("rhl"), index("rhl"))
+        np.testing.assert_allclose(torque[:, -1], direct.torque, atol=1e-6)
+        # Piecewise constant: changes only at multiples of the period.
+        changes = log.sample_times()[1:][np.any(np.diff(torque, axis=1) != 0, axis=0)]
+        np.testing.assert_allclose(np.mod(changes + 1e-4, controller.period), 1e-4, atol=2e-3)
+
+    def test_time_based_domain_phase_runs_from_the_domain_entry(self):
+        control = ProsthesisControl(MODEL, GAIT, "pd")
+        q, v, t = surface_state(MODEL, GAIT, "lts", 0.5)
+        encoders, imu = sensor_vectors(MODEL, q, v)
+        first = control.tick(10.0, encoders, imu, LOAD_CELL, [0.0, 0.0], index("lts"), Memory(index("rhl"), 0.0, 0))
+        self.assertEqual(first.memory.entry_time, 10.0)
+        later = control.tick(10.0 + t, encoders, imu, LOAD_CELL, [0.0, 0.0], index("lts"), first.memory)
+        self.assertEqual(later.memory.entry_time, 10.0)
+        np.testing.assert_allclose(later.torque, 0.0, atol=1e-9)  # on the surface at τ = 0.5: y = ẏ = 0
+        self.assertLess(later.clf_value, 1e-20)
+
+
+if __name__ == "__main__":
+    unittest.main()
