@@ -1,0 +1,295 @@
+"""Closed-loop walking in simulation (DESIGN §1, right branch): the simulated station (plant on
+compliant ground, sensors, domain trackers) + the prosthesis controller of §IV (mode "sensor",
+"no-sensor" or "pd") on the station's prosthesis ports + the human controller
+(``controllers.human``) on the truth ports, optionally drawn in Meshcat; logs of the state,
+both torques, both domain estimates and the controller statuses; fall detection; a result with
+steps, fall, realtime factor and the prosthesis's tracking RMSE (paper Table I).
+
+The pace (v^d_hip). The paper sets v^d_hip,rts = 0 on the device "to allow the human to dictate
+the velocity of their stance progression" (§V). Here the same: the prosthesis controller gets a
+copy of the gait whose v^d_hip,rts is ``prosthesis_v_hip`` (default 0, the paper's setting;
+``None`` keeps the gait's value). The pace is then set by the human side only: the human
+controller has no velocity output, its outputs follow the state-based phase (rhs–lhs) — so the
+speed comes from the walker's momentum and the torso/stance-hip output — and the clock of the
+time-based phase (lts, lhl), which the human controller runs at the gait's duration.
+
+Initial state: the gait's state at the start of rhs. A gait that carries collocation node states
+(``gait.states[domain]["q"][k]``, ``["v"][k]``, the layout of ``gait_optimization.seed``) is
+started on its first rhs node; otherwise (the human-data gait) :func:`gait_state` builds one from
+the Bézier at τ = 0: joint angles from the curves, torso upright, the shoe springs loaded by the weight, contacts
+put on the ground,
+joint rates at the nominal τ̇ = 1/T, and the hip velocity that best keeps the contacts still,
+then projected onto J_h q̇ = 0.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, EventStatus
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+
+from hzd_drake import ports
+from hzd_drake.bezier import Bezier
+from hzd_drake.contact_plant import FALL_HEIGHT_FRACTION
+from hzd_drake.controllers.gait import Gait, controller_outputs
+from hzd_drake.controllers.human import HumanController, HumanControllerConfig, HumanStatus
+from hzd_drake.controllers.prosthesis_controller import ProsthesisController
+from hzd_drake.controllers.safety import Status
+from hzd_drake.domain_dynamics import constrained_velocity, constraint_jacobian, constraint_rows
+from hzd_drake.domain_tracker import DOMAIN_TIME, TRUE_DOMAIN
+from hzd_drake.hybrid import six_domain_walk
+from hzd_drake.model import Model, ground_springs
+from hzd_drake.outputs import output_names
+from hzd_drake.render import standing_positions
+from hzd_drake.station import make_station
+
+TRANSLATION = ("q_x", "q_z")
+
+
+@dataclass(frozen=True)
+class FallCriteria:
+    """A run is a fall when the hip-joint centre drops below ``hip_height_fraction`` of its
+    standing height, |torso pitch| exceeds ``max_abs_torso_pitch``, the state is not finite, or
+    the true domain tracker stays in one domain longer than ``stuck_s`` (no gait domain lasts
+    more than ~0.25 s)."""
+
+    hip_height_fraction: float = FALL_HEIGHT_FRACTION
+    max_abs_torso_pitch: float = 0.8  # rad, ~46°
+    stuck_s: float = 1.0
+
+
+def with_hip_velocity(gait, v_hip: float | None) -> Gait:
+    """A copy of ``gait`` whose v^d_hip,rts is ``v_hip`` (``None``: unchanged)."""
+    velocities = dict(gait.v_hip) if v_hip is None else {**gait.v_hip, "rts": float(v_hip)}
+    return Gait(dict(gait.alpha), dict(gait.phase_range), dict(gait.tau_range), velocities, dict(gait.duration))
+
+
+def gait_state(model: Model, gait, domain: str = "rhs", tau: float = 0.0, at_rest: bool = False):
+    """A consistent full-model state (q, v) of ``domain`` at phase τ of the gait (module
+    docstring); ``at_rest`` gives v = 0. Uses the gait's node states when it has them (τ = 0)."""
+    states = getattr(gait, "states", None)
+    if states is not None and domain in states and tau == 0.0:
+        q, v = (np.asarray(states[domain][key][0], float) for key in ("q", "v"))
+        return q, np.zeros_like(v) if at_rest else v
+    contacts = six_domain_walk().domain(domain).contacts
+    names = output_names(domain)[1]
+    s0, s1 = gait.tau_range[domain]
+    curve = Bezier(np.asarray(gait.alpha[domain]))
+    s = s0 + (s1 - s0) * tau
+    q = standing_positions(model)
+    joints = [model.index(n) for n in names]
+    q[joints] = curve.value(s)
+    if "theta_pa" not in names:  # rts: the prosthesis foot flat (foot pitch = socket pitch − θ_pk + θ_pa)
+        q[model.index("theta_pa")] = q[model.index("theta_pk")] - q[model.index("q_pitch")] - q[model.index("theta_rh")]
+    _load_springs(model, contacts, q)
+    q[model.index("q_z")] -= model.contact_positions(q, contacts)[:, 1].min()
+    q = _on_ground(model, contacts, q)
+    v = np.zeros(model.num_positions)
+    if at_rest:
+        return q, v
+    v[joints] = curve.dtau(s) * (s1 - s0) / float(gait.duration[domain])
+    J = constraint_jacobian(model, q, contacts)
+    base = [model.index(n) for n in TRANSLATION]  # the torso keeps its (upright) pitch
+    v[base] = np.linalg.lstsq(J[:, base], -J @ v, rcond=None)[0]
+    return q, constrained_velocity(model, contacts, q, v)
+
+
+def _on_ground(model: Model, contacts, q, iterations: int = 20) -> np.ndarray:
+    """``domain_dynamics.place_on_ground`` with the spring deflections held (they carry the weight):
+    Gauss–Newton, min-norm over the other coordinates, on the contacts' heights."""
+    springs = [model.index(n) for n in ("q_rs", "q_ls")]
+    free = np.setdiff1d(np.arange(model.num_positions), springs)
+    z_rows = [i for i, (_, axis) in enumerate(constraint_rows(model, contacts)) if axis == "z"]
+    names = [p for p, axis in constraint_rows(model, contacts) if axis == "z"]
+    q = np.array(q, float)
+    for _ in range(iterations):
+        z = model.contact_positions(q, names)[:, 1]
+        if np.max(np.abs(z)) < 1e-13:
+            break
+        q[free] -= np.linalg.lstsq(constraint_jacobian(model, q, contacts)[z_rows][:, free], z, rcond=None)[0]
+    return q
+
+
+def _load_springs(model: Model, contacts, q) -> None:
+    """Compress the ground springs of the soles in contact so that they carry the weight in equal
+    shares (statically), instead of starting unloaded and dropping the body onto them."""
+    springs = ground_springs(model.urdf_text)
+    soles = {model.plant.GetFrameByName(p).body().name() for p in contacts}
+    weight = model.total_mass() * 9.81
+    for joint, stiffness in springs.items():
+        if model.plant.GetJointByName(joint).child_body().name() in soles:
+            q[model.plant.GetJointByName(joint).position_start()] = weight / len(soles) / stiffness
+
+
+LOGGED = {
+    "state": ("station", ports.STATE),
+    "human_torque": ("human", ports.HUMAN_TORQUE),
+    "prosthesis_torque": ("prosthesis", ports.PROSTHESIS_TORQUE),
+    "true_domain": ("station", TRUE_DOMAIN),
+    "prosthesis_domain": ("station", ports.DOMAIN),
+    "prosthesis_domain_time": ("station", DOMAIN_TIME),
+    "contact_forces": ("station", "contact_forces"),
+    "qp_status": ("prosthesis", "qp_status"),
+    "human_status": ("human", "human_status"),
+}
+"""Log name → (system, output port)."""
+
+
+@dataclass
+class ClosedLoop:
+    """The built Diagram and its parts."""
+
+    diagram: object
+    station: object
+    human: HumanController
+    prosthesis: ProsthesisController
+    loggers: dict
+    model: Model  # the full model (the human controller's own plant, no contact geometry)
+    gait: object  # the gait the human follows
+    prosthesis_gait: Gait  # the prosthesis's copy (v^d_hip, module docstring)
+    meshcat: object = None
+
+
+def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v_hip: float | None = 0.0,
+                      human_config: HumanControllerConfig | None = None, station_config=None,
+                      prosthesis_config=None, meshcat=None, limp_human: bool = False) -> ClosedLoop:
+    """Station + prosthesis controller (``controller`` mode) + human controller (module docstring).
+    ``limp_human`` feeds zero human torque to the plant (the controller still runs and is logged):
+    a walker that must fall, for checking the fall detector."""
+    builder = DiagramBuilder()
+    station = make_station(subject, station_config, initial_domain="rhs", meshcat=meshcat)
+    builder.AddNamedSystem("station", station.diagram)
+    prosthesis_gait = with_hip_velocity(gait, prosthesis_v_hip)
+    prosthesis = builder.AddNamedSystem("prosthesis", ProsthesisController(
+        Model(subject, subsystem=True), prosthesis_gait, controller, prosthesis_config))
+    model = Model(subject)
+    human = builder.AddNamedSystem("human", HumanController(model, gait, human_config))
+    s = station.diagram
+    for name in (ports.ENCODERS, ports.IMU, ports.LOAD_CELL, ports.INSOLE, ports.DOMAIN):
+        builder.Connect(s.GetOutputPort(name), prosthesis.GetInputPort(name))
+    for name in (ports.STATE, TRUE_DOMAIN, f"{TRUE_DOMAIN}_time"):
+        builder.Connect(s.GetOutputPort(name), human.GetInputPort(name))
+    torque = prosthesis.GetOutputPort(ports.PROSTHESIS_TORQUE)
+    builder.Connect(torque, s.GetInputPort(ports.PROSTHESIS_TORQUE))
+    builder.Connect(torque, human.GetInputPort(ports.PROSTHESIS_TORQUE))
+    applied = (builder.AddSystem(ConstantVectorSource(np.zeros(ports.HUMAN_TORQUE_SIZE))).get_output_port()
+               if limp_human else human.GetOutputPort(ports.HUMAN_TORQUE))
+    builder.Connect(applied, s.GetInputPort(ports.HUMAN_TORQUE))
+    systems = {"station": s, "human": human, "prosthesis": prosthesis}
+    step = station.model.plant.time_step()
+    loggers = {log: LogVectorOutput(systems[system].GetOutputPort(port), builder, publish_period=step)
+               for log, (system, port) in LOGGED.items()}
+    diagram = builder.Build()
+    diagram.set_name("closed_loop")
+    return ClosedLoop(diagram, station, human, prosthesis, loggers, model, gait, prosthesis_gait, meshcat)
+
+
+@dataclass
+class WalkResult:
+    """What a run produced. ``logs[name]`` = (times, data with one column per sample)."""
+
+    logs: dict
+    sim_time: float
+    wall_time: float
+    fell: bool
+    fall_reason: str
+    steps_completed: int
+    domains_entered: int
+    knee_rmse_rad: float
+    ankle_rmse_rad: float
+    qp_failures: int
+    human_fallbacks: int
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def realtime_factor(self) -> float:
+        return self.sim_time / self.wall_time if self.wall_time > 0 else float("inf")
+
+    def summary(self) -> dict:
+        keys = ("sim_time", "wall_time", "fell", "fall_reason", "steps_completed", "domains_entered",
+                "knee_rmse_rad", "ankle_rmse_rad", "qp_failures", "human_fallbacks")
+        return {**{k: getattr(self, k) for k in keys}, "realtime_factor": self.realtime_factor}
+
+
+class _FallMonitor:
+    """Simulator monitor: stops the run on a fall (``FallCriteria``) and remembers why."""
+
+    def __init__(self, loop: ClosedLoop, criteria: FallCriteria):
+        self.loop, self.criteria = loop, criteria
+        model = loop.station.model
+        self.z, self.pitch = model.index("q_z"), model.index("q_pitch")
+        self.min_height = criteria.hip_height_fraction * standing_positions(model)[self.z]
+        self.entry = loop.station.diagram.GetOutputPort(f"{TRUE_DOMAIN}_time")
+        self.reason = ""
+
+    def __call__(self, root) -> EventStatus:
+        station = self.loop.station
+        x = station.model.plant.GetPositionsAndVelocities(station.plant_context(root))
+        station_context = station.diagram.GetMyContextFromRoot(root)
+        stuck = root.get_time() - self.entry.Eval(station_context)[0]
+        if not np.all(np.isfinite(x)):
+            self.reason = "non-finite state"
+        elif x[self.z] < self.min_height:
+            self.reason = f"hip height {x[self.z]:.3f} m below {self.min_height:.3f} m"
+        elif abs(x[self.pitch]) > self.criteria.max_abs_torso_pitch:
+            self.reason = f"torso pitch {x[self.pitch]:.2f} rad beyond ±{self.criteria.max_abs_torso_pitch} rad"
+        elif stuck > self.criteria.stuck_s:
+            self.reason = f"true domain unchanged for {stuck:.2f} s"
+        if not self.reason:
+            return EventStatus.Succeeded()
+        return EventStatus.ReachedTermination(self.loop.diagram, f"fall at t = {root.get_time():.3f} s: {self.reason}")
+
+
+def simulate(loop: ClosedLoop, duration: float, *, initial_state=None, criteria: FallCriteria = FallCriteria()) -> WalkResult:
+    """Run ``loop`` for ``duration`` s from ``initial_state`` (q, v) (default: :func:`gait_state`
+    at the start of rhs), stopping early on a fall."""
+    q, v = gait_state(loop.model, loop.gait) if initial_state is None else initial_state
+    simulator = Simulator(loop.diagram)
+    root = simulator.get_mutable_context()
+    loop.station.model.plant.SetPositionsAndVelocities(loop.station.plant_context(root), np.concatenate([q, v]))
+    monitor = _FallMonitor(loop, criteria)
+    simulator.set_monitor(monitor)
+    simulator.Initialize()
+    start = time.perf_counter()
+    simulator.AdvanceTo(float(duration))
+    wall = time.perf_counter() - start
+    logs = {name: (log.FindLog(root).sample_times().copy(), log.FindLog(root).data().copy())
+            for name, log in loop.loggers.items()}
+    domains = logs["true_domain"][1][0]
+    entries = np.flatnonzero(np.diff(domains) != 0) + 1
+    knee, ankle = prosthesis_rmse(loop, logs)
+    return WalkResult(
+        logs=logs, sim_time=root.get_time(), wall_time=wall, fell=bool(monitor.reason), fall_reason=monitor.reason,
+        steps_completed=int(np.sum(domains[entries] == ports.DOMAIN_NAMES.index("rhs"))),
+        domains_entered=int(entries.size), knee_rmse_rad=knee, ankle_rmse_rad=ankle,
+        qp_failures=int(np.sum(logs["qp_status"][1][0] != Status.OK)),
+        human_fallbacks=int(np.sum(logs["human_status"][1][0] >= HumanStatus.FALLBACK)),
+    )
+
+
+def prosthesis_rmse(loop: ClosedLoop, logs: dict) -> tuple[float, float]:
+    """RMSE of θ_pk and θ_pa against the desired y^d of the domain the *prosthesis* believes
+    in (its tracker, with its entry time for the time-based τ), over every logged sample where
+    the joint is an output (θ_pa is not one in rts, §III). NaN when there are no such samples."""
+    model = loop.model
+    outputs = [controller_outputs(model, loop.prosthesis_gait, d) for d in ports.DOMAIN_NAMES]
+    t, x = logs["state"]
+    domain = logs["prosthesis_domain"][1][0]
+    entry = logs["prosthesis_domain_time"][1][0]
+    errors = {"theta_pk": [], "theta_pa": []}
+    nq = model.num_positions
+    for k in range(t.size):
+        d = int(domain[k])
+        if not 0 <= d < len(outputs):
+            continue
+        out = outputs[d]
+        y2 = out.evaluate(x[:nq, k], x[nq:, k], t[k] - entry[k]).y2
+        for name in errors:
+            if name in out.names[1]:
+                errors[name].append(y2[out.names[1].index(name)])
+    rms = [float(np.sqrt(np.mean(np.square(e)))) if e else float("nan") for e in errors.values()]
+    return rms[0], rms[1]

@@ -1,0 +1,291 @@
+"""The human side of the simulated walker (DESIGN §5, "Human side, for simulation"): a full-model
+feedback-linearizing controller on eq. (1) that drives the human outputs of the gait (§III) with
+the four human torques, taking the prosthesis torques as given — the real human does not control
+the prosthesis, and the prosthesis does not tell the human what it will do.
+
+Per tick, in the true domain v with contact set h_v, it solves eq. (1) for the unknowns
+(q̈, λ_h,v, u_h) with u_s (prosthesis) fixed:
+
+    D q̈ + H = B_h u_h + B_s u_s + J_hᵀ λ,   J_h q̈ + J̇_h q̇ = 0     (eq. (1))
+    ÿ = J_y q̈ + J̇_y q̇ = ν := −K_p y − K_d ẏ                           (output dynamics)
+
+Eliminating (q̈, λ) through the KKT system of eq. (1) makes q̈ and λ affine in u_h, so the output
+condition is a 4 × 4 linear system A u_h = b. Its solution is used when it respects the torque
+bounds, λ_z ≥ 0 at every contact and the friction cone of every sole; otherwise a small QP
+(Drake ``MathematicalProgram``, one per domain, bindings updated in place) minimizes
+‖A u_h − b‖² with hard torque bounds and the contact conditions as soft constraints (slacks).
+
+Outputs. The human data has no torso angle, and 4 torques cannot hold the 4 human joint outputs
+*and* the torso pitch q_pitch, which nothing else actuates. As HZD controllers for bipeds do,
+the stance leg's hip output is replaced by the absolute torso pitch (desired: upright,
+``torso_pitch``): the right hip in rhs, rts, rhl (the prosthesis struck last and carries the
+step), the left hip in lhs, lts, lhl. Consequence: the stance hip angle is not prescribed; it is
+whatever the torso pitch and the stance leg's progression make it (θ_hip = θ̄_By − q_pitch on
+the right). On a gait with an upright torso — the human-data gait assumes one — the two coincide
+on the gait, so the data's stance hip is still followed; off the gait it is not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+from pydrake.solvers import ClarabelSolver, MathematicalProgram
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+
+from hzd_drake import ports
+from hzd_drake.controllers.gait import controller_outputs
+from hzd_drake.controllers.safety import clamp
+from hzd_drake.domain_dynamics import FRICTION_COEFFICIENT, constraint_jacobian, constraint_jdot_v, constraint_rows
+from hzd_drake.hybrid import six_domain_walk
+from hzd_drake.model import HUMAN_ACTUATORS, PROSTHESIS_ACTUATORS, Model
+from hzd_drake.outputs import output_names
+
+TORSO = "q_pitch"
+STANCE_HIP = {"rhs": "theta_rh", "rts": "theta_rh", "rhl": "theta_rh",
+              "lhs": "theta_lh", "lts": "theta_lh", "lhl": "theta_lh"}
+"""The hip whose output the torso pitch replaces (module docstring)."""
+
+
+def human_task(domain: str) -> tuple[str, ...]:
+    """The four outputs the human controller drives in ``domain``: the human joint outputs of
+    §III with the stance hip replaced by the torso pitch (module docstring)."""
+    human = output_names(domain)[1][:len(HUMAN_ACTUATORS)]
+    return tuple(TORSO if name == STANCE_HIP[domain] else name for name in human)
+
+
+@dataclass(frozen=True)
+class HumanControllerConfig:
+    """Gains and weights; the same for every subject (like the prosthesis's, §V)."""
+
+    rate_hz: float = 1000.0
+    k_p: float = 400.0  # ÿ = −k_p y − k_d ẏ: critically damped at 20 rad/s
+    k_d: float = 40.0
+    torso_pitch: float = 0.0  # desired q_pitch, rad (upright)
+    contact_weight: float = 1.0e4  # soft λ_z ≥ 0 and friction, per N² of violation
+    regularization: float = 1.0e-8  # on u_h in the QP, keeps it strictly convex
+    friction: float = FRICTION_COEFFICIENT
+    damping: float = 5.0  # N·m·s/rad, the fallback torque −d θ̇
+    max_abs_velocity: float = 50.0  # state plausibility, rad/s or m/s
+
+
+class HumanStatus(IntEnum):
+    """``human_status`` output."""
+
+    EXACT = 0  # ÿ = ν exactly, bounds and contact conditions satisfied
+    CONSTRAINED = 1  # QP: a bound or contact condition active, ÿ ≈ ν in least squares
+    FALLBACK = 2  # dynamics singular or QP failed → joint damping
+    BAD_INPUT = 3  # non-finite / implausible state or unknown domain → joint damping
+
+
+@dataclass(frozen=True)
+class TaskState:
+    """The task outputs at one state: y, ẏ and ÿ = J q̈ + drift."""
+
+    y: np.ndarray
+    ydot: np.ndarray
+    J: np.ndarray
+    drift: np.ndarray
+
+
+@dataclass(frozen=True)
+class HumanCommand:
+    torque: np.ndarray
+    status: HumanStatus
+    task: TaskState | None = None
+    lam: np.ndarray | None = None  # the λ_h,v the torque implies (J_h rows)
+
+
+class _ContactLimits:
+    """The contact conditions of one contact set as rows C λ ≥ 0: λ_z ≥ 0 per point (so the
+    centre of pressure stays on the sole) and μ Σλ_z ∓ Σλ_x ≥ 0 per sole."""
+
+    def __init__(self, model: Model, contacts, mu: float):
+        rows = constraint_rows(model, contacts)
+        sole = [model.plant.GetFrameByName(p).body().name() for p, _ in rows]
+        z = np.array([axis == "z" for _, axis in rows], float)
+        C = list(np.eye(len(rows))[z == 1.0])
+        for body in dict.fromkeys(sole):
+            on = np.array([s == body for s in sole], float)
+            C += [on * (mu * z - (1.0 - z)), on * (mu * z + (1.0 - z))]
+        self.C = np.array(C)
+
+
+class _DomainQp:
+    """min ‖A u − b‖² + r‖u‖² + w‖s‖²  s.t. |u| ≤ u_max, C(L u + l) + s ≥ 0, s ≥ 0, with the
+    bindings built once and their coefficients replaced each call."""
+
+    def __init__(self, n_u: int, n_soft: int, u_max: np.ndarray, config: HumanControllerConfig):
+        self.prog = MathematicalProgram()
+        self.u = self.prog.NewContinuousVariables(n_u, "u")
+        self.s = self.prog.NewContinuousVariables(n_soft, "s")
+        self.x = np.concatenate([self.u, self.s])
+        self.weights = np.concatenate([np.full(n_u, config.regularization), np.full(n_soft, config.contact_weight)])
+        n = n_u + n_soft
+        self.cost = self.prog.AddQuadraticCost(np.eye(n), np.zeros(n), self.x, is_convex=True)
+        self.prog.AddBoundingBoxConstraint(np.concatenate([-u_max, np.zeros(n_soft)]),
+                                           np.concatenate([u_max, np.full(n_soft, np.inf)]), self.x)
+        self.soft = self.prog.AddLinearConstraint(np.zeros((n_soft, n)), np.zeros(n_soft), np.full(n_soft, np.inf),
+                                                  self.x)
+        self.n_u = n_u
+        self.solver = ClarabelSolver()
+
+    def solve(self, A, b, G, g) -> np.ndarray | None:
+        """Torques, or None if the solver fails; G u + g are the contact margins."""
+        n_u = self.n_u
+        Q = np.diag(2.0 * self.weights)
+        Q[:n_u, :n_u] += 2.0 * A.T @ A
+        linear = np.zeros(self.x.size)
+        linear[:n_u] = -2.0 * A.T @ b
+        self.cost.evaluator().UpdateCoefficients(Q, linear, 0.0, is_convex=True)
+        self.soft.evaluator().UpdateCoefficients(np.hstack([G, np.eye(len(g))]), -g, np.full(len(g), np.inf))
+        result = self.solver.Solve(self.prog)
+        return result.GetSolution(self.u) if result.is_success() else None
+
+
+class _Domain:
+    """What one domain's tick needs and does not change between ticks."""
+
+    def __init__(self, model: Model, gait, name: str, contacts, config: HumanControllerConfig, u_max):
+        self.name, self.contacts = name, tuple(contacts)
+        self.outputs = controller_outputs(model, gait, name)
+        task = human_task(name)
+        names = self.outputs.names[1]
+        self.rows = [names.index(n) for n in task if n != TORSO]  # y₂ rows kept, in task order
+        self.torso_at = task.index(TORSO)
+        self.torso = model.index(TORSO)
+        self.limits = _ContactLimits(model, contacts, config.friction)
+        self.qp = _DomainQp(len(HUMAN_ACTUATORS), self.limits.C.shape[0], u_max, config)
+
+    def task(self, q, v, t_in_domain: float, torso_pitch: float) -> TaskState:
+        s = self.outputs.evaluate(q, v, t_in_domain)
+        e = np.zeros(q.size)
+        e[self.torso] = 1.0
+        y, ydot = list(s.y2[self.rows]), list(s.y2_dot[self.rows])
+        J, drift = list(s.J2[self.rows]), list(s.drift2[self.rows])
+        y.insert(self.torso_at, q[self.torso] - torso_pitch)
+        ydot.insert(self.torso_at, v[self.torso])
+        J.insert(self.torso_at, e)
+        drift.insert(self.torso_at, 0.0)
+        return TaskState(np.array(y), np.array(ydot), np.array(J), np.array(drift))
+
+
+def affine_dynamics(model: Model, contacts, q, v, B_free, u_fixed):
+    """Eq. (1) with the inputs split into free ones u_f (columns ``B_free``) and a fixed part
+    ``u_fixed`` (generalized forces): (q̈, λ) = (X_q, X_λ) u_f + (x_q, x_λ), from one KKT solve
+    [[D, −J_hᵀ], [J_h, 0]] [q̈; λ] = [B_f u_f + u_fixed − H; −J̇_h q̇] with several right-hand sides."""
+    D, H = model.mass_matrix(q), model.bias(q, v)
+    J = constraint_jacobian(model, q, contacts)
+    n, k = D.shape[0], J.shape[0]
+    kkt = np.block([[D, -J.T], [J, np.zeros((k, k))]])
+    rhs = np.zeros((n + k, B_free.shape[1] + 1))
+    rhs[:n, :-1] = B_free
+    rhs[:n, -1] = u_fixed - H
+    rhs[n:, -1] = -constraint_jdot_v(model, q, v, contacts)
+    X = np.linalg.solve(kkt, rhs)
+    return X[:n, :-1], X[:n, -1], X[n:, :-1], X[n:, -1]
+
+
+class HumanControl:
+    """The tick as a plain function (tests, benchmarks); never raises on its inputs and always
+    returns finite torques within the human actuators' effort limits."""
+
+    def __init__(self, model: Model, gait, config: HumanControllerConfig | None = None, system=None):
+        if model.subsystem:
+            raise ValueError("the human controller needs the full model, not the prosthesis subsystem")
+        self.model = model
+        self.config = HumanControllerConfig() if config is None else config
+        names = model.actuator_names()
+        B = model.actuation_matrix()
+        self.B_human = B[:, [names.index(a) for a in HUMAN_ACTUATORS]]
+        self.B_prosthesis = B[:, [names.index(a) for a in PROSTHESIS_ACTUATORS]]
+        limits = model.effort_limits()
+        self.u_max = limits[[names.index(a) for a in HUMAN_ACTUATORS]]
+        self.joints = [model.plant.GetJointByName(a).velocity_start() for a in HUMAN_ACTUATORS]
+        system = six_domain_walk() if system is None else system
+        self.domains = [_Domain(model, gait, d, system.domain(d).contacts, self.config, self.u_max)
+                        for d in ports.DOMAIN_NAMES]
+        self.nq = model.plant.num_positions()
+
+    def tick(self, x, domain, t_in_domain: float, u_prosthesis) -> HumanCommand:
+        x = np.asarray(x, float).reshape(-1)
+        index = _index(domain, len(self.domains))
+        u_p = np.asarray(u_prosthesis, float).reshape(-1)
+        ok = (x.size == 2 * self.nq and np.all(np.isfinite(x)) and np.all(np.isfinite(u_p)) and u_p.size == 2
+              and np.all(np.abs(x[self.nq:]) <= self.config.max_abs_velocity) and np.isfinite(t_in_domain))
+        if index < 0 or not ok:
+            return HumanCommand(self._damping(x), HumanStatus.BAD_INPUT)
+        q, v = x[:self.nq], x[self.nq:]
+        d = self.domains[index]
+        try:
+            task = d.task(q, v, float(t_in_domain), self.config.torso_pitch)
+            Xq, xq, Xl, xl = affine_dynamics(self.model, d.contacts, q, v, self.B_human, self.B_prosthesis @ u_p)
+        except (np.linalg.LinAlgError, ValueError):
+            return HumanCommand(self._damping(x), HumanStatus.FALLBACK)
+        nu = -self.config.k_p * task.y - self.config.k_d * task.ydot
+        A, b = task.J @ Xq, nu - task.drift - task.J @ xq
+        G, g = d.limits.C @ Xl, d.limits.C @ xl
+        u, status = self._exact(A, b, G, g)
+        if u is None:
+            u, status = d.qp.solve(A, b, G, g), HumanStatus.CONSTRAINED
+        if u is None or not np.all(np.isfinite(u)):
+            return HumanCommand(self._damping(x), HumanStatus.FALLBACK, task)
+        u = clamp(u, self.u_max)
+        return HumanCommand(u, status, task, Xl @ u + xl)
+
+    def _exact(self, A, b, G, g):
+        """The solution of A u = b if it is feasible (bounds and contact conditions), else None."""
+        try:
+            u = np.linalg.solve(A, b)
+        except np.linalg.LinAlgError:
+            return None, None
+        feasible = np.all(np.abs(u) <= self.u_max) and np.all(G @ u + g >= 0.0)
+        return (u, HumanStatus.EXACT) if feasible else (None, None)
+
+    def _damping(self, x) -> np.ndarray:
+        rates = x[self.nq:][self.joints] if x.size == 2 * self.nq else np.zeros(len(self.joints))
+        return clamp(-self.config.damping * rates, self.u_max)
+
+
+def _index(domain, n: int) -> int:
+    """The domain input as an index < n, or −1."""
+    d = np.asarray(domain, float).reshape(-1)
+    ok = d.size == 1 and np.isfinite(d[0]) and d[0] == np.round(d[0]) and 0 <= d[0] < n
+    return int(d[0]) if ok else -1
+
+
+class HumanController(LeafSystem):
+    """Drake system of the human controller (module docstring), a periodic discrete update at
+    ``config.rate_hz`` (1 kHz: every 1 ms station step) holding the torque between ticks.
+
+    Inputs: ``state`` (the plant's [q; v]), ``true_domain``, ``true_domain_time`` (entry time of
+    the domain, for the time-based τ of lts and lhl) and ``prosthesis_torque`` (taken as given).
+    Outputs: ``human_torque`` (4, ``ports.HUMAN_TORQUE`` order), ``human_status`` (1).
+    """
+
+    def __init__(self, model: Model, gait, config: HumanControllerConfig | None = None):
+        super().__init__()
+        self.control = HumanControl(model, gait, config)
+        self.period = 1.0 / self.control.config.rate_hz
+        nx = 2 * model.plant.num_positions()
+        self._inputs = [self.DeclareVectorInputPort(name, size) for name, size in (
+            (ports.STATE, nx), ("true_domain", 1), ("true_domain_time", 1),
+            (ports.PROSTHESIS_TORQUE, ports.PROSTHESIS_TORQUE_SIZE))]
+        self._state = self.DeclareDiscreteState(ports.HUMAN_TORQUE_SIZE + 1)
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
+        n = ports.HUMAN_TORQUE_SIZE
+        for name, rows, size in ((ports.HUMAN_TORQUE, slice(0, n), n), ("human_status", slice(n, n + 1), 1)):
+            self.DeclareVectorOutputPort(name, size, self._reader(rows), {self.xd_ticket()})
+
+    def _reader(self, rows):
+        def output(context, out: BasicVector):
+            out.SetFromVector(context.get_discrete_state(self._state).get_value()[rows])
+        return output
+
+    def _update(self, context, discrete_state):
+        x, domain, entry, u_p = (port.Eval(context) for port in self._inputs)
+        command = self.control.tick(x, domain, context.get_time() - float(entry[0]), u_p)
+        discrete_state.get_mutable_vector(self._state).SetFromVector(
+            np.concatenate([command.torque, [float(command.status)]]))
+        return EventStatus.Succeeded()

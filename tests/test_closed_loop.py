@@ -1,0 +1,71 @@
+"""The closed loop (``closed_loop``): station + prosthesis controller + human controller build,
+run from the gait's start state and log every signal; the fall detector stops a walker whose
+human applies no torque."""
+
+import unittest
+
+import numpy as np
+
+from hzd_drake import human_data as hd
+from hzd_drake.closed_loop import LOGGED, FallCriteria, build_closed_loop, gait_state, simulate, with_hip_velocity
+from hzd_drake.controllers.gait import human_data_gait
+from hzd_drake.domain_dynamics import constraint_jacobian
+from hzd_drake.hybrid import six_domain_walk
+from hzd_drake.model import Model
+from hzd_drake.subject import REFERENCE_SUBJECTS
+
+SUBJECT = REFERENCE_SUBJECTS[1]
+GAIT = human_data_gait(SUBJECT, hd.subject_data(1))
+
+
+class StartState(unittest.TestCase):
+    def test_start_is_consistent_with_rhs(self):
+        """Contacts of rhs on the ground and still (J_h q̇ = 0), torso upright, springs loaded."""
+        model = Model(SUBJECT)
+        q, v = gait_state(model, GAIT)
+        contacts = six_domain_walk().domain("rhs").contacts
+        np.testing.assert_allclose(model.contact_positions(q, contacts)[:, 1], 0.0, atol=1e-9)
+        np.testing.assert_allclose(constraint_jacobian(model, q, contacts) @ v, 0.0, atol=1e-9)
+        self.assertLess(abs(q[model.index("q_pitch")]), 0.05)  # upright up to the placing correction
+        self.assertGreater(q[model.index("q_rs")], 0.0)
+
+    def test_prosthesis_gets_the_papers_zero_hip_velocity(self):
+        self.assertEqual(with_hip_velocity(GAIT, 0.0).v_hip["rts"], 0.0)
+        self.assertEqual(with_hip_velocity(GAIT, None).v_hip, GAIT.v_hip)
+
+
+class Runs(unittest.TestCase):
+    def test_short_run_logs_every_signal(self):
+        loop = build_closed_loop(SUBJECT, GAIT, "sensor")
+        result = simulate(loop, 0.3)
+        self.assertEqual(set(result.logs), set(LOGGED))
+        for name, (t, data) in result.logs.items():
+            with self.subTest(name):
+                self.assertGreater(t.size, 100)
+                self.assertTrue(np.all(np.isfinite(data)))
+        torque = result.logs["human_torque"][1]
+        self.assertTrue(np.all(np.abs(torque) <= loop.human.control.u_max[:, None]))
+        self.assertGreater(np.abs(torque).max(), 1.0)  # the human controller acts
+        self.assertGreater(result.realtime_factor, 0.0)
+        self.assertAlmostEqual(result.sim_time, result.logs["state"][0][-1], delta=2e-3)
+        summary = result.summary()
+        for key in ("steps_completed", "fell", "realtime_factor", "knee_rmse_rad", "ankle_rmse_rad"):
+            self.assertIn(key, summary)
+
+    def test_limp_human_falls_and_is_reported(self):
+        loop = build_closed_loop(SUBJECT, GAIT, "pd", limp_human=True)
+        result = simulate(loop, 3.0, initial_state=gait_state(loop.model, GAIT, at_rest=True))
+        self.assertTrue(result.fell)
+        self.assertLess(result.sim_time, 3.0)  # stopped early
+        self.assertTrue(result.fall_reason)
+        self.assertGreater(np.abs(result.logs["human_torque"][1]).max(), 1.0)  # computed, not applied
+
+    def test_stuck_tracker_is_a_fall(self):
+        loop = build_closed_loop(SUBJECT, GAIT, "pd")
+        result = simulate(loop, 1.0, criteria=FallCriteria(stuck_s=0.005))
+        self.assertTrue(result.fell)
+        self.assertIn("unchanged", result.fall_reason)
+
+
+if __name__ == "__main__":
+    unittest.main()
