@@ -1,0 +1,390 @@
+"""The six-domain HZD gait optimization of paper §III as one ``MathematicalProgram``.
+
+Per domain v, nodes with (q, q̇, q̈, u, λ), the duration T_v, and per Bézier segment the
+coefficients α (rts+rhl and lts+lhl share one each); per state-based domain δ⁰_v, δᶠ_v; v^d_hip
+in rts; impulses Λ at each strike. One NLP concept per method, as in TROPIC.
+
+Collocation: Hermite–Simpson, separated form (2K+1 nodes per domain, K intervals), with the
+dynamics imposed implicitly at every node (D q̈ + H = B u + J_hᵀλ with q̈ and λ as variables,
+no D⁻¹). Why: it is 4th-order accurate in the states, so a coarse mesh (K = 3) already gives a
+gait that the exact hybrid model reproduces closely — which matters because the gait is then
+*verified* by re-simulation — and Simpson's rule is its own consistent quadrature for the cost.
+
+Constraints, and why this set is square per node (so the NLP has no redundant rows):
+dynamics (11) and Hermite–Simpson defects (22) at every node; the holonomic constraint of the
+domain at acceleration level (J_h q̈ + J̇_h q̇ = 0) at every node; the relative-degree-2 outputs
+at acceleration level (ÿ₂ = 0) and the velocity output's rate (ẏ₁ = 0) at every node — the
+partial hybrid zero dynamics; position and velocity levels (y = 0, ẏ = 0; contact heights, J_h q̇
+= 0) are imposed where they are created: at a domain's first node, by the guard and by the
+impact map. The post-impact state of v being the first node of v⁺, on which y = ẏ = 0 holds,
+*is* the PHZD invariance condition Δ(S ∩ PZ_v) ⊆ PZ_v⁺.
+
+Variables are scaled (u = 100 N·m · û, λ = 1000 N · λ̂, Λ = 10 N·s · Λ̂) so that IPOPT sees
+numbers of order one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from math import comb
+
+import numpy as np
+from pydrake.solvers import MathematicalProgram
+
+from hzd_drake.domain_dynamics import FRICTION_COEFFICIENT
+from hzd_drake.human_data import JOINTS, HumanData, domain_segment, fit_domains
+from hzd_drake.hybrid import HybridSystem, six_domain_walk
+from hzd_drake.model import CONTACT_POINTS, Model
+from hzd_drake.node_dynamics import NodeFunctions, complex_step
+from hzd_drake.outputs import hip_velocity_coefficients, output_names
+from hzd_drake.phase import PROSTHESIS_ANGLES, STATE_PHASE_DOMAINS, AngleMap, delta_row
+from hzd_drake.subject import Subject
+
+U_SCALE, F_SCALE, IMPULSE_SCALE = 100.0, 1000.0, 10.0
+
+
+@dataclass(frozen=True)
+class GaitOptions:
+    """Mesh, cost weights and bounds of the gait optimization (paper §III cost:
+    Σ wᵢ(θᵢ − B(α^H, τ))² + uᵀu, here ∫ Σ((θᵢ − B_i)/σ_θ)² + |u/u_ref|² dt)."""
+
+    intervals: int = 3
+    degree: int = 5
+    angle_sigma_rad: float = float(np.deg2rad(2.0))
+    torque_reference_nm: float = 50.0
+    stride_time_s: float | None = None  # None: from the subject's leg length
+    duration_bounds: tuple[float, float] = (0.5, 2.0)  # × the human-data durations
+    min_phase_increase: float = 1e-3
+
+    @property
+    def nodes(self) -> int:
+        return 2 * self.intervals + 1
+
+
+def bernstein(alpha, s, order: int = 0):
+    """d^order/ds^order of the Bézier with coefficient rows ``alpha`` at ``s``:
+    B(s) = Σⱼ αⱼ C(M,j) sʲ (1−s)^(M−j). ``alpha`` is (rows, M+1), or (rows, M+1, batch) with
+    ``s`` of shape (batch,) — the collocation evaluates every complex-step direction at once."""
+    alpha = np.asarray(alpha)
+    degree, scale = alpha.shape[1] - 1, 1.0
+    for _ in range(order):
+        alpha = alpha[:, 1:] - alpha[:, :-1]
+        scale *= degree
+        degree -= 1
+    basis = np.array([comb(degree, j) * s**j * (1 - s) ** (degree - j) for j in range(degree + 1)])
+    if alpha.ndim == 3:
+        return scale * np.einsum("ijb,jb->ib", alpha, basis)
+    return scale * (alpha @ basis)
+
+
+def _hermite_simpson(n: int, intervals: int):
+    """Defects of one interval for x with derivative ẋ over (x_i, x_m, x_e, ẋ_i, ẋ_m, ẋ_e, T):
+    x_m = (x_i + x_e)/2 + h/8 (ẋ_i − ẋ_e) and x_e − x_i = h/6 (ẋ_i + 4ẋ_m + ẋ_e), h = T/K."""
+
+    def defects(Z):
+        xi, xm, xe, di, dm, de = Z[: 6 * n].reshape(6, n, -1)
+        h = Z[6 * n] / intervals
+        return np.vstack([xm - 0.5 * (xi + xe) - h / 8 * (di - de), xe - xi - h / 6 * (di + 4 * dm + de)])
+
+    return defects
+
+
+@dataclass
+class DomainVariables:
+    """The decision variables of one domain."""
+
+    name: str
+    contacts: tuple[str, ...]
+    rows: list[tuple[str, str]]
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    u: np.ndarray
+    lam: np.ndarray
+    T: object
+    phase: np.ndarray  # (δ⁰, δᶠ) for state-based domains, empty otherwise
+    v_hip: np.ndarray  # (v^d_hip,) in rts, empty otherwise
+    node_fraction: np.ndarray = field(default=None)
+
+    def node(self, k: int) -> np.ndarray:
+        """(q, v, a, û, λ̂) of node k, the dynamics constraint's arguments."""
+        return np.concatenate([self.q[k], self.v[k], self.a[k], self.u[k], self.lam[k]])
+
+
+class GaitProgram:
+    """Builds the NLP; ``prog`` is the MathematicalProgram, ``domains`` its variables."""
+
+    def __init__(self, subject: Subject, data: HumanData, options: GaitOptions = GaitOptions(),
+                 system: HybridSystem | None = None):
+        self.subject, self.data, self.options = subject, data, options
+        self.system = system or six_domain_walk()
+        self.model = Model(subject)
+        self.functions = NodeFunctions(self.model)
+        self.angles = AngleMap.from_model(self.model)
+        self.fits = fit_domains(data, options.degree)
+        self.prog = MathematicalProgram()
+        self.order = self.system.cycle()
+        self.alpha = {
+            name: self.prog.NewContinuousVariables(len(JOINTS), options.degree + 1, f"alpha_{name}")
+            for name in self.fits
+        }
+        self.domains = [self._add_domain(name) for name in self.order]
+        self.impulses = {}
+        for i, dv in enumerate(self.domains):
+            nxt = self.domains[(i + 1) % len(self.domains)]
+            self._add_dynamics(dv)
+            self._add_collocation(dv)
+            self._add_holonomic(dv)
+            self._add_outputs(dv, first=self.system.outgoing(self._previous(dv.name)).reset == "impact")
+            self._add_phase(dv)
+            self._add_contact_forces(dv)
+            self._add_clearance(dv)
+            self._add_guard(dv)
+            self._add_reset(dv, nxt, periodic=nxt is self.domains[0])
+            self._add_bounds(dv)
+            self._add_cost(dv)
+        self.prog.AddBoundingBoxConstraint(0.0, 0.0, self.domains[0].q[0, self.model.index("q_x")])
+
+    # -- variables -------------------------------------------------------------------------------
+    def _previous(self, name: str) -> str:
+        return self.order[self.order.index(name) - 1]
+
+    def _add_domain(self, name: str) -> DomainVariables:
+        prog, n, N = self.prog, self.model.num_positions, self.options.nodes
+        contacts = self.system.domain(name).contacts
+        rows = self.functions.rows(contacts)
+        new = lambda shape, label: prog.NewContinuousVariables(*shape, f"{label}_{name}")
+        return DomainVariables(
+            name=name,
+            contacts=contacts,
+            rows=rows,
+            q=new((N, n), "q"),
+            v=new((N, n), "v"),
+            a=new((N, n), "a"),
+            u=new((N, 6), "u"),
+            lam=new((N, len(rows)), "lam") if rows else np.zeros((N, 0), dtype=object),
+            T=prog.NewContinuousVariables(1, f"T_{name}")[0],
+            phase=prog.NewContinuousVariables(2, f"delta_{name}") if name in STATE_PHASE_DOMAINS else np.array([]),
+            v_hip=prog.NewContinuousVariables(1, f"vhip_{name}") if output_names(name)[0] else np.array([]),
+            node_fraction=np.linspace(0.0, 1.0, N),
+        )
+
+    # -- eq. (1) ---------------------------------------------------------------------------------
+    def _add_dynamics(self, dv: DomainVariables) -> None:
+        f = self.functions.dynamics(dv.contacts, U_SCALE, F_SCALE)
+        n = self.model.num_positions
+        for k in range(self.options.nodes):
+            self.prog.AddConstraint(f, np.zeros(n), np.zeros(n), dv.node(k), description=f"dynamics_{dv.name}[{k}]")
+
+    def _add_collocation(self, dv: DomainVariables) -> None:
+        """Hermite–Simpson (separated) defects on (q, q̇) and (q̇, q̈), interval by interval."""
+        n, K = self.model.num_positions, self.options.intervals
+        f = complex_step(_hermite_simpson(n, K))
+        # Row j of each block touches component j of the six node vectors and T only.
+        pattern = [(b * n + j, c * n + j) for b in (0, 1) for j in range(n) for c in range(6)]
+        pattern += [(r, 6 * n) for r in range(2 * n)]
+        for j in range(K):
+            i, m, e = 2 * j, 2 * j + 1, 2 * j + 2
+            for x, xd in ((dv.q, dv.v), (dv.v, dv.a)):
+                variables = np.concatenate([x[i], x[m], x[e], xd[i], xd[m], xd[e], [dv.T]])
+                binding = self.prog.AddConstraint(f, np.zeros(2 * n), np.zeros(2 * n), variables,
+                                                  description=f"hermite_simpson_{dv.name}[{j}]")
+                binding.evaluator().SetGradientSparsityPattern(pattern)
+
+    def _add_holonomic(self, dv: DomainVariables) -> None:
+        if not dv.rows:
+            return
+        f = self.functions.contact_acceleration(dv.contacts)
+        m = len(dv.rows)
+        for k in range(self.options.nodes):
+            self.prog.AddConstraint(f, np.zeros(m), np.zeros(m), np.concatenate([dv.q[k], dv.v[k], dv.a[k]]))
+
+    # -- §III outputs and phase variables ---------------------------------------------------------
+    def _segment(self, dv: DomainVariables):
+        segment, (lo, hi) = domain_segment(dv.name)
+        return segment.name, lo, hi
+
+    def _phase_variables(self, dv: DomainVariables) -> np.ndarray:
+        """The variables the domain's phase depends on: (δ⁰, δᶠ), or T when time-based."""
+        return dv.phase if dv.phase.size else np.array([dv.T])
+
+    def phase_terms(self, dv: DomainVariables, k: int, q, v, a, params):
+        """(s, ṡ, s̈): the Bézier segment's parameter at node k and its rates, batched over the
+        last axis of q, v, a (n, B) and params ((δ⁰, δᶠ) or (T,), each (B,))."""
+        _, lo, hi = self._segment(dv)
+        if dv.name in STATE_PHASE_DOMAINS:
+            c = delta_row(self.angles, dv.name)
+            d0, d1 = params
+            kappa = (hi - lo) / (d1 - d0)
+            return lo + kappa * (c @ q - d0), kappa * (c @ v), kappa * (c @ a)
+        T = params[0]
+        return lo + (hi - lo) * dv.node_fraction[k] + 0 * T, (hi - lo) / T, 0 * T
+
+    def _output_rows(self, dv: DomainVariables):
+        names = output_names(dv.name)[1]
+        return names, self.angles.rows(names), [JOINTS.index(n) for n in names]
+
+    def _add_outputs(self, dv: DomainVariables, first: bool) -> None:
+        """ÿ₂ = 0 and ẏ₁ = 0 at every node; y = ẏ = 0 at the first node for the outputs the
+        domain brings (all after an impact; after an identity reset only those the previous
+        domain did not already hold on the same Bézier)."""
+        n, degree = self.model.num_positions, self.options.degree
+        names, S, rows = self._output_rows(dv)
+        alpha = self.alpha[self._segment(dv)[0]][rows]
+        params = self._phase_variables(dv)
+        n2, na = len(names), alpha.size
+
+        def unpack(Z):
+            q, v, a = Z[:n], Z[n : 2 * n], Z[2 * n : 3 * n]
+            return q, v, a, Z[3 * n : 3 * n + na].reshape(n2, degree + 1, -1), Z[3 * n + na :]
+
+        for k in range(self.options.nodes):
+            def ydd(Z, k=k):
+                q, v, a, al, par = unpack(Z)
+                s, sd, sdd = self.phase_terms(dv, k, q, v, a, par)
+                return S @ a - bernstein(al, s, 2) * sd**2 - bernstein(al, s, 1) * sdd
+
+            variables = np.concatenate([dv.q[k], dv.v[k], dv.a[k], alpha.ravel(), params])
+            self.prog.AddConstraint(complex_step(ydd), np.zeros(n2), np.zeros(n2), variables,
+                                    description=f"outputs_{dv.name}[{k}]")
+        previous = set(output_names(self._previous(dv.name))[1])
+        fresh = [i for i, name in enumerate(names) if first or name not in previous]
+        if fresh:
+            def y_and_yd(Z):
+                q, v, a, al, par = unpack(Z)
+                s, sd, _ = self.phase_terms(dv, 0, q, v, a, par)
+                y, yd = S @ q - bernstein(al, s), S @ v - bernstein(al, s, 1) * sd
+                return np.vstack([y[fresh], yd[fresh]])
+
+            variables = np.concatenate([dv.q[0], dv.v[0], dv.a[0], alpha.ravel(), params])
+            self.prog.AddConstraint(complex_step(y_and_yd), np.zeros(2 * len(fresh)), np.zeros(2 * len(fresh)),
+                                    variables, description=f"zero_dynamics_entry_{dv.name}")
+        if dv.v_hip.size:
+            h = hip_velocity_coefficients(self.angles.lengths) @ self.angles.rows(PROSTHESIS_ANGLES)
+            self.prog.AddLinearEqualityConstraint(np.append(h, -1.0)[None, :], [0.0], np.append(dv.v[0], dv.v_hip))
+            for k in range(self.options.nodes):
+                self.prog.AddLinearEqualityConstraint(h[None, :], [0.0], dv.a[k])
+
+    def _add_phase(self, dv: DomainVariables) -> None:
+        """δ(q) spans [δ⁰, δᶠ] over the domain and increases from node to node."""
+        if dv.name not in STATE_PHASE_DOMAINS:
+            return
+        c = delta_row(self.angles, dv.name)
+        last = self.options.nodes - 1
+        self.prog.AddLinearEqualityConstraint(np.append(c, -1.0)[None, :], [0.0], np.append(dv.q[0], dv.phase[0]))
+        self.prog.AddLinearEqualityConstraint(np.append(c, -1.0)[None, :], [0.0], np.append(dv.q[last], dv.phase[1]))
+        for k in range(last):
+            self.prog.AddLinearConstraint(np.concatenate([-c, c])[None, :], [self.options.min_phase_increase / last],
+                                          [np.inf], np.concatenate([dv.q[k], dv.q[k + 1]]))
+
+    # -- contact -----------------------------------------------------------------------------------
+    def _friction_rows(self, rows) -> list[tuple[list[int], list[int]]]:
+        """Per sole: (indices of its x rows, indices of its z rows)."""
+        soles: dict[str, tuple[list[int], list[int]]] = {}
+        for i, (point, axis) in enumerate(rows):
+            body = self.model.plant.GetFrameByName(point).body().name()
+            soles.setdefault(body, ([], []))[axis == "z"].append(i)
+        return list(soles.values())
+
+    def _add_cone(self, forces: np.ndarray, rows) -> None:
+        """Normal components ≥ 0 and |Σλ_x| ≤ μ Σλ_z per sole (linear)."""
+        mu = FRICTION_COEFFICIENT
+        for xs, zs in self._friction_rows(rows):
+            self.prog.AddBoundingBoxConstraint(0.0, np.inf, forces[zs])
+            for sign in (1.0, -1.0):
+                coeffs = np.concatenate([sign * np.ones(len(xs)), mu * np.ones(len(zs))])
+                self.prog.AddLinearConstraint(coeffs[None, :], [0.0], [np.inf], np.concatenate([forces[xs], forces[zs]]))
+
+    def _add_contact_forces(self, dv: DomainVariables) -> None:
+        for k in range(self.options.nodes):
+            self._add_cone(dv.lam[k], dv.rows)
+
+    def _add_clearance(self, dv: DomainVariables) -> None:
+        """Every point not in contact stays above the ground."""
+        free = [p for p in CONTACT_POINTS if p not in dv.contacts]
+        f = self.functions.heights(free)
+        for k in range(self.options.nodes):
+            self.prog.AddConstraint(f, np.zeros(len(free)), np.full(len(free), np.inf), dv.q[k])
+
+    def _add_guard(self, dv: DomainVariables) -> None:
+        """The domain ends on its guard: the striking point's height or the lifting contact's
+        normal force is zero at the last node."""
+        guard = self.system.outgoing(dv.name).guard
+        last = self.options.nodes - 1
+        if guard.kind == "height":
+            self.prog.AddConstraint(self.functions.heights([guard.point]), [0.0], [0.0], dv.q[last])
+        else:
+            self.prog.AddBoundingBoxConstraint(0.0, 0.0, dv.lam[last, dv.rows.index((guard.point, "z"))])
+
+    def _add_reset(self, dv: DomainVariables, nxt: DomainVariables, periodic: bool) -> None:
+        """Δ_e between the last node of v and the first of v⁺; the cycle closes up to the
+        forward progression q_x."""
+        last, n, prog = self.options.nodes - 1, self.model.num_positions, self.prog
+        keep = [i for i in range(n) if not (periodic and i == self.model.index("q_x"))]
+        self._equal(nxt.q[0, keep], dv.q[last, keep])
+        edge = self.system.outgoing(dv.name)
+        if edge.reset == "identity":
+            self._equal(nxt.v[0], dv.v[last])
+            return
+        rows = nxt.rows
+        impulse = prog.NewContinuousVariables(len(rows), f"Lambda_{dv.name}_{nxt.name}")
+        self.impulses[dv.name] = impulse
+        f = self.functions.impact(nxt.contacts, IMPULSE_SCALE)
+        prog.AddConstraint(f, np.zeros(n + len(rows)), np.zeros(n + len(rows)),
+                           np.concatenate([nxt.q[0], dv.v[last], nxt.v[0], impulse]),
+                           description=f"impact_{dv.name}_{nxt.name}")
+        self._add_cone(impulse, rows)
+        for point in (p for p in dv.contacts if p not in nxt.contacts):  # released by the impact
+            prog.AddConstraint(self.functions.vertical_velocity(point), [0.0], [np.inf],
+                               np.concatenate([nxt.q[0], nxt.v[0]]))
+
+    def _equal(self, a: np.ndarray, b: np.ndarray) -> None:
+        eye = np.eye(len(a))
+        self.prog.AddLinearEqualityConstraint(np.hstack([eye, -eye]), np.zeros(len(a)), np.concatenate([a, b]))
+
+    # -- bounds and cost -------------------------------------------------------------------------
+    def _add_bounds(self, dv: DomainVariables) -> None:
+        plant = self.model.plant
+        lower, upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+        effort = self.model.effort_limits() / U_SCALE
+        for k in range(self.options.nodes):
+            self.prog.AddBoundingBoxConstraint(lower, upper, dv.q[k])
+            self.prog.AddBoundingBoxConstraint(-effort, effort, dv.u[k])
+        low, high = self.options.duration_bounds
+        nominal = self.nominal_duration(dv.name)
+        self.prog.AddBoundingBoxConstraint(low * nominal, high * nominal, dv.T)
+
+    def nominal_duration(self, name: str) -> float:
+        """The human data's share of the stride for this domain (§III: 12/19/19/12/19/19 %)."""
+        from hzd_drake.human_data import DOMAIN_PERCENT
+
+        start, end = DOMAIN_PERCENT[name]
+        return (end - start) / 100.0 * self.stride_time()
+
+    def stride_time(self) -> float:
+        """Given, or Froude-scaled from a 1.12 s stride at 0.93 m hip height (Winter's data)."""
+        if self.options.stride_time_s is not None:
+            return self.options.stride_time_s
+        from hzd_drake.body import body_plan
+
+        return 1.12 * np.sqrt(body_plan(self.subject).dimensions["hip_height_m"] / 0.93)
+
+    def _add_cost(self, dv: DomainVariables) -> None:
+        """Simpson's rule of ∫ Σ((θᵢ − B(α^H, τ))/σ)² + |u/u_ref|² dt (§III), node by node."""
+        o, n = self.options, self.model.num_positions
+        human = self.fits[self._segment(dv)[0]].alpha
+        S = self.angles.rows(JOINTS)
+        u_weight = (U_SCALE / o.torque_reference_nm) ** 2
+        params = self._phase_variables(dv)
+        for k in range(o.nodes):
+            weight = (1.0 if k in (0, o.nodes - 1) else (4.0 if k % 2 else 2.0)) / 6.0
+
+            def cost(Z, k=k, weight=weight):
+                q, u, par, T = Z[:n], Z[n : n + 6], Z[n + 6 : -1], Z[-1]
+                s = self.phase_terms(dv, k, q, q, q, par)[0]
+                error = (S @ q - bernstein(human, s)) / o.angle_sigma_rad
+                return (weight * T / o.intervals * ((error**2).sum(0) + u_weight * (u**2).sum(0)))[None, :]
+
+            f = complex_step(cost)
+            self.prog.AddCost(lambda z, f=f: f(z)[0], np.concatenate([dv.q[k], dv.u[k], params, [dv.T]]),
+                              description=f"cost_{dv.name}[{k}]")
