@@ -94,6 +94,158 @@ def cmd_experiment(args) -> None:
     _print_result(args, {"files": files, "figures": figures, "subjects": str(summary)}, lines)
 
 
+def _data_set_number(subject: Subject) -> int:
+    """The shipped human-data set of the reference subject nearest in stature (the paper picks
+    "a data set obtained with subjects with similar height and mass")."""
+    from hzd_drake.subject import REFERENCE_SUBJECTS
+
+    return min(REFERENCE_SUBJECTS, key=lambda n: abs(REFERENCE_SUBJECTS[n].height_m - subject.height_m))
+
+
+def cmd_optimize(args) -> None:
+    """Six-domain HZD gait optimization from the human-data seed (paper §III)."""
+    from hzd_drake import human_data as hd
+    from hzd_drake.collocation import GaitOptions, GaitProgram
+    from hzd_drake.gait import Gait
+    from hzd_drake.gait_optimization import solve
+
+    subject = subject_from_args(args)
+    data = hd.load_human_data(args.human_data) if args.human_data else hd.subject_data(_data_set_number(subject))
+    out = Path(args.out) if args.out else Path(f"{subject.name}_gait.json")
+    program = GaitProgram(subject, data, GaitOptions(intervals=args.intervals))
+    print(f"{subject.name}: {program.prog.num_vars()} variables, {len(program.prog.GetAllConstraints())} "
+          f"constraint bindings; solving with {args.solver} ...", flush=True)
+    report = solve(program, args.solver, max_iterations=args.max_iterations, tolerance=args.tolerance,
+                   verbose=not args.quiet)
+    gait = Gait.from_solution(program, report, human_data_path=args.human_data)
+    gait.save(out)
+    result = {
+        "status": report.status,
+        "success": report.success,
+        "solver": report.solver,
+        "solve_time_s": report.solve_time_s,
+        "iterations": report.iterations,
+        "max_constraint_violation": gait.max_constraint_violation,
+        "cost": report.cost,
+        "out": str(out),
+    }
+    lines = [f"{report.solver}: {report.status} (success={report.success}) in {report.solve_time_s:.1f} s, "
+             f"cost {report.cost:.4g}, max constraint violation {gait.max_constraint_violation:.2e}",
+             f"wrote {out}"]
+    _print_result(args, result, lines)
+
+
+def _gait_for(args, subject: Subject):
+    """``--gait FILE``, else the shipped gait of ``--subject``; a clear error if neither exists."""
+    from hzd_drake.gait import Gait, load_shipped_gait
+
+    if args.gait:
+        return Gait.load(args.gait, subject)
+    if args.height is not None:
+        raise CliError("a custom subject needs --gait FILE (run `hzd-drake optimize` for it first)")
+    return load_shipped_gait(args.subject or 1)
+
+
+def cmd_simulate(args) -> None:
+    """One closed-loop walk (DESIGN §6): station, sensors, trackers, prosthesis and human
+    controllers, optionally through the LCM hardware stub."""
+    from hzd_drake.closed_loop import build_closed_loop, gait_state, simulate
+
+    subject = subject_from_args(args)
+    gait = _gait_for(args, subject)
+    meshcat = None
+    if args.meshcat_html:
+        from pydrake.geometry import Meshcat
+
+        meshcat = Meshcat()
+    loop = build_closed_loop(subject, gait, args.controller, meshcat=meshcat, hardware_stub=args.hardware_stub)
+    duration = args.steps * gait.period
+    print(f"{subject.name}: {args.controller} controller, {args.steps} steps ({duration:.2f} s)"
+          + (" through the LCM hardware stub" if args.hardware_stub else ""), flush=True)
+    if meshcat is not None:
+        meshcat.StartRecording()
+    result = simulate(loop, duration, initial_state=gait_state(loop.model, gait))
+    if meshcat is not None:
+        from hzd_drake.urdf import write_atomically
+
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+        write_atomically(Path(args.meshcat_html), meshcat.StaticHtml())
+    summary = result.summary()
+    out = {"steps_completed": summary["steps_completed"], "fell": summary["fell"],
+           "fall_reason": summary["fall_reason"], "knee_rmse_rad": summary["knee_rmse_rad"],
+           "ankle_rmse_rad": summary["ankle_rmse_rad"], "realtime_factor": summary["realtime_factor"],
+           "qp_failures": summary["qp_failures"], "sim_time_s": summary["sim_time"]}
+    lines = [f"simulated {summary['sim_time']:.2f} s: {summary['steps_completed']} steps, "
+             + (f"FELL ({summary['fall_reason']})" if summary["fell"] else "no fall"),
+             f"knee RMSE {summary['knee_rmse_rad']:.4f} rad, ankle RMSE {summary['ankle_rmse_rad']:.4f} rad, "
+             f"realtime factor {summary['realtime_factor']:.2f}"]
+    _print_result(args, out, lines)
+
+
+def cmd_bench(args) -> None:
+    """The benchmarks side by side (DESIGN §6): cold gait solves, controller tick times, the
+    closed loop's realtime factor. Measured here, never in timed unit tests."""
+    import numpy as np
+
+    from hzd_drake import human_data as hd
+    from hzd_drake.closed_loop import build_closed_loop, simulate
+    from hzd_drake.collocation import GaitProgram
+    from hzd_drake.controllers.bench import tick_benchmark
+    from hzd_drake.gait_optimization import solve
+    from hzd_drake.subject import REFERENCE_SUBJECTS
+
+    result = {"trajopt": {}, "controller_tick_ms": {}, "realtime_factor": {}}
+    if not args.skip_trajopt:
+        for number, subject in REFERENCE_SUBJECTS.items():
+            for solver in ("ipopt", "snopt"):
+                print(f"trajopt: subject {number}, {solver} ...", flush=True)
+                report = solve(GaitProgram(subject, hd.subject_data(number)), solver, verbose=False)
+                result["trajopt"].setdefault(subject.name, {})[solver] = {
+                    "solve_time_s": report.solve_time_s, "iterations": report.iterations,
+                    "success": report.success, "max_constraint_violation": report.max_constraint_violation}
+    print("controller ticks ...", flush=True)
+    ticks = tick_benchmark()
+    result["controller_tick_ms"] = {
+        "median": float(np.median([d["median"] for d in ticks.values()])),
+        "p99": float(np.max([d["p99"] for d in ticks.values()])),
+        "rebuilt_median": float(np.median([d["rebuilt_median"] for d in ticks.values()])),
+        "per_domain": ticks,
+    }
+    subject = REFERENCE_SUBJECTS[1]
+    from hzd_drake.gait import GaitFileError, load_shipped_gait
+
+    try:
+        gait, label = load_shipped_gait(1), "shipped HZD gait"
+    except GaitFileError:
+        from hzd_drake.controllers.gait import human_data_gait
+
+        gait, label = human_data_gait(subject, hd.subject_data(1)), "human-data gait (no shipped HZD gait yet)"
+    for mode in ("sensor", "no-sensor", "pd"):
+        print(f"closed loop, {mode} ...", flush=True)
+        run = simulate(build_closed_loop(subject, gait, mode), args.duration)
+        result["realtime_factor"][mode] = run.realtime_factor
+    result["realtime_factor_gait"] = label
+    lines = [f"{name}: {json.dumps(value)}" for name, value in result.items() if name != "controller_tick_ms"]
+    lines.append("controller tick (ms): median {median:.3f}, p99 {p99:.3f}, rebuilt median {rebuilt_median:.3f}"
+                 .format(**result["controller_tick_ms"]))
+    _print_result(args, result, lines)
+
+
+def cmd_stability(args) -> None:
+    """Periodic orbit of the gait on the exact hybrid model (Poincaré map, finite differences)."""
+    from hzd_drake.stability import certify
+
+    subject = subject_from_args(args)
+    report = certify(subject, _gait_for(args, subject))
+    result = report.to_json()
+    lines = [f"fixed-point error at the gait's state {report.fixed_point_error}, after refinement "
+             f"{report.refined_fixed_point_error}",
+             "Poincaré |eigenvalues|: " + ", ".join(f"{x:.3g}" for x in report.poincare_eigenvalues_abs[:6]),
+             f"stable: {result['stable']}" + (f" — {report.failure}" if report.failure else "")]
+    _print_result(args, result, lines)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hzd-drake", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -110,6 +262,25 @@ def build_parser() -> argparse.ArgumentParser:
     command("model", cmd_model, "write the subject's URDF files").add_argument(
         "--out", default="urdf", help="output folder (default: urdf)"
     )
+    p = command("optimize", cmd_optimize, "six-domain HZD gait optimization")
+    p.add_argument("--human-data", help="gait CSV (default: the subject's shipped data set)")
+    p.add_argument("--solver", choices=("ipopt", "snopt"), default="ipopt")
+    p.add_argument("--out", help="gait file to write (default: SUBJECT_gait.json)")
+    p.add_argument("--intervals", type=int, default=3, help="Hermite-Simpson intervals per domain")
+    p.add_argument("--max-iterations", type=int, default=3000)
+    p.add_argument("--tolerance", type=float, default=1e-6)
+    p.add_argument("--quiet", action="store_true", help="no solver progress output")
+    command("stability", cmd_stability, "periodic-orbit certificate of a gait").add_argument(
+        "--gait", help="gait file (default: the shipped gait of --subject)")
+    p = command("simulate", cmd_simulate, "closed-loop walking of one subject and controller")
+    p.add_argument("--controller", choices=("sensor", "no-sensor", "pd"), default="sensor")
+    p.add_argument("--steps", type=int, default=8, help="step cycles to walk")
+    p.add_argument("--gait", help="gait file (default: the shipped gait of --subject)")
+    p.add_argument("--hardware-stub", action="store_true", help="run the controller over LCM")
+    p.add_argument("--meshcat-html", help="write a Meshcat animation of the walk to this HTML file")
+    p = command("bench", cmd_bench, "benchmarks: gait solves, controller ticks, realtime factor", subject=False)
+    p.add_argument("--skip-trajopt", action="store_true", help="skip the four cold gait solves")
+    p.add_argument("--duration", type=float, default=1.0, help="simulated seconds per closed-loop run")
     command("experiment", cmd_experiment, "the main job on the shipped defaults", subject=False).add_argument(
         "--out", default="results", help="output folder (default: results)"
     )
@@ -120,7 +291,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         args.func(args)
-    except (CliError, SubjectError, ValueError) as error:
+    except (CliError, SubjectError, ValueError, FileNotFoundError) as error:
         print(f"hzd-drake {args.command}: error: {error}", file=sys.stderr)
         return 2
     return 0

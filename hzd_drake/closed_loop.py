@@ -28,6 +28,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
@@ -41,6 +42,7 @@ from hzd_drake.controllers.prosthesis_controller import ProsthesisController
 from hzd_drake.controllers.safety import Status
 from hzd_drake.domain_dynamics import constrained_velocity, constraint_jacobian, constraint_rows
 from hzd_drake.domain_tracker import DOMAIN_TIME, TRUE_DOMAIN
+from hzd_drake.hardware import make_device_emulator, make_hardware_station
 from hzd_drake.hybrid import six_domain_walk
 from hzd_drake.model import Model, ground_springs
 from hzd_drake.outputs import output_names
@@ -130,8 +132,8 @@ LOGGED = {
     "human_torque": ("human", ports.HUMAN_TORQUE),
     "prosthesis_torque": ("prosthesis", ports.PROSTHESIS_TORQUE),
     "true_domain": ("station", TRUE_DOMAIN),
-    "prosthesis_domain": ("station", ports.DOMAIN),
-    "prosthesis_domain_time": ("station", DOMAIN_TIME),
+    "prosthesis_domain": ("prosthesis_io", ports.DOMAIN),
+    "prosthesis_domain_time": ("prosthesis_io", DOMAIN_TIME),
     "contact_forces": ("station", "contact_forces"),
     "qp_status": ("prosthesis", "qp_status"),
     "human_status": ("human", "human_status"),
@@ -156,30 +158,37 @@ class ClosedLoop:
 
 def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v_hip: float | None = 0.0,
                       human_config: HumanControllerConfig | None = None, station_config=None,
-                      prosthesis_config=None, meshcat=None, limp_human: bool = False) -> ClosedLoop:
+                      prosthesis_config=None, meshcat=None, limp_human: bool = False,
+                      hardware_stub: bool = False) -> ClosedLoop:
     """Station + prosthesis controller (``controller`` mode) + human controller (module docstring).
     ``limp_human`` feeds zero human torque to the plant (the controller still runs and is logged):
-    a walker that must fall, for checking the fall detector."""
+    a walker that must fall, for checking the fall detector. ``hardware_stub`` puts the AMPRO3
+    hardware station between the controller and the simulated station, which then runs as the
+    device emulator behind in-process LCM (``hardware``): the controller sees only LCM."""
     builder = DiagramBuilder()
     station = make_station(subject, station_config, initial_domain="rhs", meshcat=meshcat)
-    builder.AddNamedSystem("station", station.diagram)
+    if hardware_stub:
+        lcm = DrakeLcm("memq://")
+        s = builder.AddNamedSystem("device", make_device_emulator(station, lcm))
+        io = builder.AddNamedSystem("hardware_station", make_hardware_station(subject, lcm, station.config))
+    else:
+        s = io = builder.AddNamedSystem("station", station.diagram)
     prosthesis_gait = with_hip_velocity(gait, prosthesis_v_hip)
     prosthesis = builder.AddNamedSystem("prosthesis", ProsthesisController(
         Model(subject, subsystem=True), prosthesis_gait, controller, prosthesis_config))
     model = Model(subject)
     human = builder.AddNamedSystem("human", HumanController(model, gait, human_config))
-    s = station.diagram
     for name in (ports.ENCODERS, ports.IMU, ports.LOAD_CELL, ports.INSOLE, ports.DOMAIN):
-        builder.Connect(s.GetOutputPort(name), prosthesis.GetInputPort(name))
+        builder.Connect(io.GetOutputPort(name), prosthesis.GetInputPort(name))
     for name in (ports.STATE, TRUE_DOMAIN, f"{TRUE_DOMAIN}_time"):
         builder.Connect(s.GetOutputPort(name), human.GetInputPort(name))
     torque = prosthesis.GetOutputPort(ports.PROSTHESIS_TORQUE)
-    builder.Connect(torque, s.GetInputPort(ports.PROSTHESIS_TORQUE))
+    builder.Connect(torque, io.GetInputPort(ports.PROSTHESIS_TORQUE))
     builder.Connect(torque, human.GetInputPort(ports.PROSTHESIS_TORQUE))
     applied = (builder.AddSystem(ConstantVectorSource(np.zeros(ports.HUMAN_TORQUE_SIZE))).get_output_port()
                if limp_human else human.GetOutputPort(ports.HUMAN_TORQUE))
     builder.Connect(applied, s.GetInputPort(ports.HUMAN_TORQUE))
-    systems = {"station": s, "human": human, "prosthesis": prosthesis}
+    systems = {"station": s, "prosthesis_io": io, "human": human, "prosthesis": prosthesis}
     step = station.model.plant.time_step()
     loggers = {log: LogVectorOutput(systems[system].GetOutputPort(port), builder, publish_period=step)
                for log, (system, port) in LOGGED.items()}

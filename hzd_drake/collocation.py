@@ -19,6 +19,13 @@ partial hybrid zero dynamics; position and velocity levels (y = 0, ẏ = 0; cont
 impact map. The post-impact state of v being the first node of v⁺, on which y = ẏ = 0 holds,
 *is* the PHZD invariance condition Δ(S ∩ PZ_v) ⊆ PZ_v⁺.
 
+Swing soles. A sole off the ground is a 0.25 kg body on a 60 000 N/m, 600 N·s/m spring: an
+overdamped mode of 0.4 ms that a collocation mesh of tens of milliseconds cannot resolve (it
+rings from node to node). An unloaded shoe spring is at rest, so here the spring of a sole with
+no contact is locked (q̇_s = 0 by a constraint force, one more λ row; q_s = 0 where the sole
+leaves the ground, which asks that it leaves unloaded). The exact hybrid model and the contact
+simulation keep the free spring; the difference is a relaxation of a few milliseconds.
+
 Variables are scaled (u = 100 N·m · û, λ = 1000 N · λ̂, Λ = 10 N·s · Λ̂) so that IPOPT sees
 numbers of order one.
 """
@@ -41,6 +48,8 @@ from hzd_drake.phase import PROSTHESIS_ANGLES, STATE_PHASE_DOMAINS, AngleMap, de
 from hzd_drake.subject import Subject
 
 U_SCALE, F_SCALE, IMPULSE_SCALE = 100.0, 1000.0, 10.0
+SOLE_OF_SPRING = {"right_ground_spring": "right_sole", "left_ground_spring": "left_sole"}
+SPRING_COORDINATE = {"right_ground_spring": "q_rs", "left_ground_spring": "q_ls"}
 
 
 @dataclass(frozen=True)
@@ -55,6 +64,8 @@ class GaitOptions:
     stride_time_s: float | None = None  # None: from the subject's leg length
     duration_bounds: tuple[float, float] = (0.5, 2.0)  # × the human-data durations
     min_phase_increase: float = 1e-3
+    min_phase_span_fraction: float = 0.5  # of the human data's span: keeps ∂τ/∂δ bounded
+    alpha_weight: float = 0.01  # on Σ((α − α^H)/σ_θ)²: the nodes leave some α directions free
 
     @property
     def nodes(self) -> int:
@@ -95,14 +106,15 @@ class DomainVariables:
 
     name: str
     contacts: tuple[str, ...]
-    rows: list[tuple[str, str]]
+    rows: list[tuple[str, str]]  # contact rows, then (spring joint, "lock") per locked sole
+    locks: list[int]  # coordinates of the locked (swing) ground springs
     q: np.ndarray
     v: np.ndarray
     a: np.ndarray
     u: np.ndarray
     lam: np.ndarray
     T: object
-    phase: np.ndarray  # (δ⁰, δᶠ) for state-based domains, empty otherwise
+    segment: str
     v_hip: np.ndarray  # (v^d_hip,) in rts, empty otherwise
     node_fraction: np.ndarray = field(default=None)
 
@@ -129,6 +141,12 @@ class GaitProgram:
             for name in self.fits
         }
         self.domains = [self._add_domain(name) for name in self.order]
+        self.segment_phase = {
+            name: self.prog.NewContinuousVariables(2, f"delta_{name}")
+            for name in self.fits if self._segment_domains(name)[0].name in STATE_PHASE_DOMAINS
+        }
+        for name in self.segment_phase:
+            self._add_phase(name)
         self.impulses = {}
         for i, dv in enumerate(self.domains):
             nxt = self.domains[(i + 1) % len(self.domains)]
@@ -136,7 +154,6 @@ class GaitProgram:
             self._add_collocation(dv)
             self._add_holonomic(dv)
             self._add_outputs(dv, first=self.system.outgoing(self._previous(dv.name)).reset == "impact")
-            self._add_phase(dv)
             self._add_contact_forces(dv)
             self._add_clearance(dv)
             self._add_guard(dv)
@@ -144,34 +161,45 @@ class GaitProgram:
             self._add_bounds(dv)
             self._add_cost(dv)
         self.prog.AddBoundingBoxConstraint(0.0, 0.0, self.domains[0].q[0, self.model.index("q_x")])
+        self._add_bezier_regularization()
 
     # -- variables -------------------------------------------------------------------------------
     def _previous(self, name: str) -> str:
         return self.order[self.order.index(name) - 1]
 
+    def _swing_springs(self, contacts) -> list[str]:
+        """Ground-spring joints of the soles with no contact in the domain."""
+        loaded = {self.model.plant.GetFrameByName(p).body().name() for p in contacts}
+        return [joint for joint, sole in SOLE_OF_SPRING.items() if sole not in loaded]
+
+    def _contact_rows(self, dv: DomainVariables) -> list[tuple[str, str]]:
+        return [row for row in dv.rows if row[1] != "lock"]
+
     def _add_domain(self, name: str) -> DomainVariables:
         prog, n, N = self.prog, self.model.num_positions, self.options.nodes
         contacts = self.system.domain(name).contacts
-        rows = self.functions.rows(contacts)
+        springs = self._swing_springs(contacts)
+        rows = self.functions.rows(contacts) + [(spring, "lock") for spring in springs]
         new = lambda shape, label: prog.NewContinuousVariables(*shape, f"{label}_{name}")
         return DomainVariables(
             name=name,
             contacts=contacts,
             rows=rows,
+            locks=[self.model.index(SPRING_COORDINATE[spring]) for spring in springs],
             q=new((N, n), "q"),
             v=new((N, n), "v"),
             a=new((N, n), "a"),
             u=new((N, 6), "u"),
             lam=new((N, len(rows)), "lam") if rows else np.zeros((N, 0), dtype=object),
             T=prog.NewContinuousVariables(1, f"T_{name}")[0],
-            phase=prog.NewContinuousVariables(2, f"delta_{name}") if name in STATE_PHASE_DOMAINS else np.array([]),
+            segment=domain_segment(name)[0].name,
             v_hip=prog.NewContinuousVariables(1, f"vhip_{name}") if output_names(name)[0] else np.array([]),
             node_fraction=np.linspace(0.0, 1.0, N),
         )
 
     # -- eq. (1) ---------------------------------------------------------------------------------
     def _add_dynamics(self, dv: DomainVariables) -> None:
-        f = self.functions.dynamics(dv.contacts, U_SCALE, F_SCALE)
+        f = self.functions.dynamics(dv.contacts, U_SCALE, F_SCALE, dv.locks)
         n = self.model.num_positions
         for k in range(self.options.nodes):
             self.prog.AddConstraint(f, np.zeros(n), np.zeros(n), dv.node(k), description=f"dynamics_{dv.name}[{k}]")
@@ -192,33 +220,58 @@ class GaitProgram:
                 binding.evaluator().SetGradientSparsityPattern(pattern)
 
     def _add_holonomic(self, dv: DomainVariables) -> None:
-        if not dv.rows:
+        """J_h q̈ + J̇_h q̇ = 0 at every node; a swing sole's spring does not move (q̈_s = 0)."""
+        for k in range(self.options.nodes):
+            self.prog.AddBoundingBoxConstraint(0.0, 0.0, dv.a[k, dv.locks])
+        m = len(self._contact_rows(dv))
+        if not m:
             return
         f = self.functions.contact_acceleration(dv.contacts)
-        m = len(dv.rows)
         for k in range(self.options.nodes):
             self.prog.AddConstraint(f, np.zeros(m), np.zeros(m), np.concatenate([dv.q[k], dv.v[k], dv.a[k]]))
 
     # -- §III outputs and phase variables ---------------------------------------------------------
-    def _segment(self, dv: DomainVariables):
-        segment, (lo, hi) = domain_segment(dv.name)
-        return segment.name, lo, hi
+    # One phase per Bézier segment: a segment shared by two domains (rts+rhl, lts+lhl) has one
+    # τ running over both, so the desired outputs and their rates are continuous across the
+    # identity reset between them, wherever its guard falls (the human data's 19 %/19 % split
+    # only seeds it). State-based: τ = (δ(q) − δ⁰)/(δᶠ − δ⁰) with (δ⁰, δᶠ) per segment;
+    # time-based (lts+lhl): τ = t/(T_lts + T_lhl), t from the segment's start.
+
+    def _segment_domains(self, segment: str) -> list[DomainVariables]:
+        return [dv for dv in self.domains if dv.segment == segment]
 
     def _phase_variables(self, dv: DomainVariables) -> np.ndarray:
-        """The variables the domain's phase depends on: (δ⁰, δᶠ), or T when time-based."""
-        return dv.phase if dv.phase.size else np.array([dv.T])
+        """(δ⁰, δᶠ) of the domain's segment, or the durations of its time-based segment."""
+        if dv.segment in self.segment_phase:
+            return self.segment_phase[dv.segment]
+        return np.array([d.T for d in self._segment_domains(dv.segment)])
 
     def phase_terms(self, dv: DomainVariables, k: int, q, v, a, params):
-        """(s, ṡ, s̈): the Bézier segment's parameter at node k and its rates, batched over the
-        last axis of q, v, a (n, B) and params ((δ⁰, δᶠ) or (T,), each (B,))."""
-        _, lo, hi = self._segment(dv)
-        if dv.name in STATE_PHASE_DOMAINS:
+        """(s, ṡ, s̈): the segment's Bézier parameter at node k of ``dv`` and its rates, batched
+        over the last axis of q, v, a (n, B) and params (``_phase_variables``, each (B,))."""
+        if dv.segment in self.segment_phase:
             c = delta_row(self.angles, dv.name)
             d0, d1 = params
-            kappa = (hi - lo) / (d1 - d0)
-            return lo + kappa * (c @ q - d0), kappa * (c @ v), kappa * (c @ a)
-        T = params[0]
-        return lo + (hi - lo) * dv.node_fraction[k] + 0 * T, (hi - lo) / T, 0 * T
+            return (c @ q - d0) / (d1 - d0), (c @ v) / (d1 - d0), (c @ a) / (d1 - d0)
+        names = [d.name for d in self._segment_domains(dv.segment)]
+        i = names.index(dv.name)
+        total = sum(params)
+        return (sum(params[:i]) + dv.node_fraction[k] * params[i]) / total, 1.0 / total, 0.0 * total
+
+    def domain_phase(self, dv: DomainVariables, value) -> tuple[tuple[float, float], tuple[float, float]]:
+        """(phase range, τ range) of a domain at a solution (``value`` maps variables to values):
+        the domain's own δ (or time) interval and the part of its segment's τ it covers, the
+        per-domain form the controllers use (``controllers.gait``)."""
+        params = value(self._phase_variables(dv))
+        if dv.segment in self.segment_phase:
+            c = delta_row(self.angles, dv.name)
+            q = value(dv.q)
+            lo, hi = c @ q[0], c @ q[-1]
+            return (float(lo), float(hi)), tuple(float((x - params[0]) / (params[1] - params[0])) for x in (lo, hi))
+        names = [d.name for d in self._segment_domains(dv.segment)]
+        i = names.index(dv.name)
+        before, total = sum(params[:i]), sum(params)
+        return (float(before), float(before + params[i])), (float(before / total), float((before + params[i]) / total))
 
     def _output_rows(self, dv: DomainVariables):
         names = output_names(dv.name)[1]
@@ -230,7 +283,7 @@ class GaitProgram:
         domain did not already hold on the same Bézier)."""
         n, degree = self.model.num_positions, self.options.degree
         names, S, rows = self._output_rows(dv)
-        alpha = self.alpha[self._segment(dv)[0]][rows]
+        alpha = self.alpha[dv.segment][rows]
         params = self._phase_variables(dv)
         n2, na = len(names), alpha.size
 
@@ -265,17 +318,38 @@ class GaitProgram:
             for k in range(self.options.nodes):
                 self.prog.AddLinearEqualityConstraint(h[None, :], [0.0], dv.a[k])
 
-    def _add_phase(self, dv: DomainVariables) -> None:
-        """δ(q) spans [δ⁰, δᶠ] over the domain and increases from node to node."""
-        if dv.name not in STATE_PHASE_DOMAINS:
-            return
+    def human_phase_span(self, segment: str) -> float:
+        """δᶠ − δ⁰ of the human data over the segment, torso upright (θ̄_By = θ_rh): the scale
+        of the segment's phase; a much smaller span would make τ, and the outputs' derivatives,
+        arbitrarily sensitive to the state."""
+        fit = self.fits[segment]
+        dv = self._segment_domains(segment)[0]
         c = delta_row(self.angles, dv.name)
+        q0, q1 = (self._joint_configuration(fit.bezier.value(s)) for s in (0.0, 1.0))
+        return float(c @ (q1 - q0))
+
+    def _joint_configuration(self, angles: np.ndarray) -> np.ndarray:
+        q = np.zeros(self.model.num_positions)
+        q[[self.model.index(name) for name in JOINTS]] = angles
+        return q
+
+    def _add_phase(self, segment: str) -> None:
+        """δ(q) spans [δ⁰, δᶠ] over the segment's domains and increases from node to node."""
+        domains = self._segment_domains(segment)
+        d0, d1 = self.segment_phase[segment]
         last = self.options.nodes - 1
-        self.prog.AddLinearEqualityConstraint(np.append(c, -1.0)[None, :], [0.0], np.append(dv.q[0], dv.phase[0]))
-        self.prog.AddLinearEqualityConstraint(np.append(c, -1.0)[None, :], [0.0], np.append(dv.q[last], dv.phase[1]))
-        for k in range(last):
-            self.prog.AddLinearConstraint(np.concatenate([-c, c])[None, :], [self.options.min_phase_increase / last],
-                                          [np.inf], np.concatenate([dv.q[k], dv.q[k + 1]]))
+        for dv, k, bound in ((domains[0], 0, d0), (domains[-1], last, d1)):
+            c = delta_row(self.angles, dv.name)
+            self.prog.AddLinearEqualityConstraint(np.append(c, -1.0)[None, :], [0.0], np.append(dv.q[k], bound))
+        span = max(self.options.min_phase_span_fraction * self.human_phase_span(segment),
+                   self.options.min_phase_increase)
+        self.prog.AddLinearConstraint(np.array([[-1.0, 1.0]]), [span], [np.inf], np.array([d0, d1]))
+        step = self.options.min_phase_increase / (last * len(domains))
+        for dv in domains:
+            c = delta_row(self.angles, dv.name)
+            for k in range(last):
+                self.prog.AddLinearConstraint(np.concatenate([-c, c])[None, :], [step], [np.inf],
+                                              np.concatenate([dv.q[k], dv.q[k + 1]]))
 
     # -- contact -----------------------------------------------------------------------------------
     def _friction_rows(self, rows) -> list[tuple[list[int], list[int]]]:
@@ -296,8 +370,9 @@ class GaitProgram:
                 self.prog.AddLinearConstraint(coeffs[None, :], [0.0], [np.inf], np.concatenate([forces[xs], forces[zs]]))
 
     def _add_contact_forces(self, dv: DomainVariables) -> None:
+        rows = self._contact_rows(dv)
         for k in range(self.options.nodes):
-            self._add_cone(dv.lam[k], dv.rows)
+            self._add_cone(dv.lam[k, : len(rows)], rows)
 
     def _add_clearance(self, dv: DomainVariables) -> None:
         """Every point not in contact stays above the ground."""
@@ -323,17 +398,20 @@ class GaitProgram:
         keep = [i for i in range(n) if not (periodic and i == self.model.index("q_x"))]
         self._equal(nxt.q[0, keep], dv.q[last, keep])
         edge = self.system.outgoing(dv.name)
+        released = [i for i in nxt.locks if i not in dv.locks]  # a sole leaving the ground is unloaded
+        prog.AddBoundingBoxConstraint(0.0, 0.0, dv.q[last, released])
         if edge.reset == "identity":
             self._equal(nxt.v[0], dv.v[last])
+            prog.AddBoundingBoxConstraint(0.0, 0.0, dv.v[last, released])
             return
         rows = nxt.rows
         impulse = prog.NewContinuousVariables(len(rows), f"Lambda_{dv.name}_{nxt.name}")
         self.impulses[dv.name] = impulse
-        f = self.functions.impact(nxt.contacts, IMPULSE_SCALE)
+        f = self.functions.impact(nxt.contacts, IMPULSE_SCALE, nxt.locks)
         prog.AddConstraint(f, np.zeros(n + len(rows)), np.zeros(n + len(rows)),
                            np.concatenate([nxt.q[0], dv.v[last], nxt.v[0], impulse]),
                            description=f"impact_{dv.name}_{nxt.name}")
-        self._add_cone(impulse, rows)
+        self._add_cone(impulse[: len(self._contact_rows(nxt))], self._contact_rows(nxt))
         for point in (p for p in dv.contacts if p not in nxt.contacts):  # released by the impact
             prog.AddConstraint(self.functions.vertical_velocity(point), [0.0], [np.inf],
                                np.concatenate([nxt.q[0], nxt.v[0]]))
@@ -369,22 +447,40 @@ class GaitProgram:
 
         return 1.12 * np.sqrt(body_plan(self.subject).dimensions["hip_height_m"] / 0.93)
 
+    def _add_bezier_regularization(self) -> None:
+        """Each joint's Bézier stays within the joint's range (a Bézier lies in the hull of its
+        coefficients) and near the human fit: between the collocation nodes nothing else holds
+        the coefficients, and a wild α would make the outputs' derivatives explode."""
+        plant = self.model.plant
+        lower, upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+        joints = [self.model.index(name) for name in JOINTS]
+        weight = 2.0 * self.options.alpha_weight / self.options.angle_sigma_rad**2
+        for name, alpha in self.alpha.items():
+            for row, i in enumerate(joints):
+                self.prog.AddBoundingBoxConstraint(lower[i], upper[i], alpha[row])
+            human = self.fits[name].alpha.ravel()
+            self.prog.AddQuadraticErrorCost(weight / 2.0 * np.eye(human.size), human, alpha.ravel())
+
     def _add_cost(self, dv: DomainVariables) -> None:
         """Simpson's rule of ∫ Σ((θᵢ − B(α^H, τ))/σ)² + |u/u_ref|² dt (§III), node by node."""
         o, n = self.options, self.model.num_positions
-        human = self.fits[self._segment(dv)[0]].alpha
+        human = self.fits[dv.segment].alpha
         S = self.angles.rows(JOINTS)
         u_weight = (U_SCALE / o.torque_reference_nm) ** 2
         params = self._phase_variables(dv)
+        time_based = dv.segment not in self.segment_phase
+        duration = [d.name for d in self._segment_domains(dv.segment)].index(dv.name) if time_based else len(params)
+        extra = [] if time_based else [dv.T]
         for k in range(o.nodes):
             weight = (1.0 if k in (0, o.nodes - 1) else (4.0 if k % 2 else 2.0)) / 6.0
 
             def cost(Z, k=k, weight=weight):
-                q, u, par, T = Z[:n], Z[n : n + 6], Z[n + 6 : -1], Z[-1]
-                s = self.phase_terms(dv, k, q, q, q, par)[0]
+                q, u, rest = Z[:n], Z[n : n + 6], Z[n + 6 :]
+                s = self.phase_terms(dv, k, q, q, q, rest[: len(params)])[0]
                 error = (S @ q - bernstein(human, s)) / o.angle_sigma_rad
-                return (weight * T / o.intervals * ((error**2).sum(0) + u_weight * (u**2).sum(0)))[None, :]
+                h = rest[duration] / o.intervals
+                return (weight * h * ((error**2).sum(0) + u_weight * (u**2).sum(0)))[None, :]
 
             f = complex_step(cost)
-            self.prog.AddCost(lambda z, f=f: f(z)[0], np.concatenate([dv.q[k], dv.u[k], params, [dv.T]]),
+            self.prog.AddCost(lambda z, f=f: f(z)[0], np.concatenate([dv.q[k], dv.u[k], params, extra]),
                               description=f"cost_{dv.name}[{k}]")

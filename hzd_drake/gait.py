@@ -309,12 +309,13 @@ class Gait:
             for variables, values in ((dv.q, d.q), (dv.v, d.v), (dv.a, d.a), (dv.u, d.u / U_SCALE),
                                       (dv.lam, d.lam / F_SCALE), ([dv.T], [d.duration])):
                 put(variables, values)
-            if dv.phase.size:
-                put(dv.phase, d.phase_range)
             if dv.v_hip.size:
                 put(dv.v_hip, [d.v_hip])
             if dv.name in program.impulses:
                 put(program.impulses[dv.name], d.impulse / IMPULSE_SCALE)
+        for name, phase in program.segment_phase.items():  # δ⁰ of its first domain, δᶠ of its last
+            domains = [d for d in self.domains.values() if d.segment == name]
+            put(phase, (domains[0].phase_range[0], domains[-1].phase_range[1]))
         if np.isnan(x).any():
             raise ValueError(f"the gait leaves {int(np.isnan(x).sum())} decision variable(s) of the program unset")
         return x
@@ -395,9 +396,11 @@ def _hermite(x0, x1, d0, d1, h, s):
 
 def _domain_from_variables(program: GaitProgram, dv, nxt, value, start: float) -> DomainTrajectory:
     """The domain's values at the solution (``value`` maps variables to values), unscaled."""
-    segment, tau_range = hd.domain_segment(dv.name)
+    segment, _ = hd.domain_segment(dv.name)
     duration = float(value([dv.T])[0])
-    phase_range = (start, start + duration) if dv.name in TIME_PHASE_DOMAINS else tuple(map(float, value(dv.phase)))
+    phase_range, tau_range = program.domain_phase(dv, value)
+    if dv.name in TIME_PHASE_DOMAINS:  # cycle time, as the controllers count it
+        phase_range = (start, start + duration)
     impulse = program.impulses.get(dv.name)
     return DomainTrajectory(
         name=dv.name, segment=segment.name, contacts=tuple(dv.contacts), lambda_rows=tuple(map(tuple, dv.rows)),
@@ -606,11 +609,12 @@ def _options(doc: _Fields) -> GaitOptions:
 
 
 def _domain(doc: _Fields, name: str, nodes: int, n: int, nu: int) -> DomainTrajectory:
-    segment, tau_range = hd.domain_segment(name)
+    segment, _ = hd.domain_segment(name)
     if doc.string("segment") != segment.name:
         doc.fail(f"'{doc.where}.segment' is {doc.string('segment')!r}, expected {segment.name!r}")
-    if tuple(doc.array("tau_range", (2,))) != tau_range:
-        doc.fail(f"'{doc.where}.tau_range' is {doc.raw('tau_range')}, expected {list(tau_range)}")
+    tau_range = tuple(doc.array("tau_range", (2,)))
+    if not 0.0 <= tau_range[0] < tau_range[1] <= 1.0 + 1e-9:
+        doc.fail(f"'{doc.where}.tau_range' must be an increasing part of [0, 1], got {list(tau_range)}")
     duration = doc.number("duration_s")
     if duration <= 0:
         doc.fail(f"'{doc.where}.duration_s' must be positive, got {duration}")

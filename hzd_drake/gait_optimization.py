@@ -56,7 +56,7 @@ def seed(program: GaitProgram) -> dict:
     anchors: dict[str, float] = {}
     guess = {}
     for dv in program.domains:
-        fit = program.fits[program._segment(dv)[0]]
+        fit = program.fits[dv.segment]
         start, end = DOMAIN_PERCENT[dv.name]
         T = program.nominal_duration(dv.name)
         qs = []
@@ -71,17 +71,20 @@ def seed(program: GaitProgram) -> dict:
             anchors = dict(zip(dv.contacts, model.contact_positions(q, dv.contacts)[:, 0]))
             qs.append(q)
         q = np.array(qs)
+        q[:, dv.locks] = 0.0  # a swing sole's spring is at rest
         t = dv.node_fraction * T
         v = np.gradient(q, t, axis=0)
         a = np.gradient(v, t, axis=0)
         u, lam = _inputs_and_forces(program, dv, q, v, a)
         guess[dv.name] = dict(q=q, v=v, a=a, u=u, lam=lam, T=T)
-        if dv.phase.size:
-            c = delta_row(program.angles, dv.name)
-            d0, d1 = c @ q[0], c @ q[-1]
-            guess[dv.name]["phase"] = np.array([d0, max(d1, d0 + 0.01)])
         if dv.v_hip.size:
             guess[dv.name]["v_hip"] = np.array([delta_row(program.angles, dv.name) @ v[0]])
+    guess["segment_phase"] = {}
+    for segment in program.segment_phase:
+        domains = program._segment_domains(segment)
+        first, last = guess[domains[0].name]["q"][0], guess[domains[-1].name]["q"][-1]
+        d0, d1 = delta_row(program.angles, domains[0].name) @ first, delta_row(program.angles, domains[-1].name) @ last
+        guess["segment_phase"][segment] = np.array([d0, max(d1, d0 + 0.01)])
     return guess
 
 
@@ -92,7 +95,7 @@ def _inputs_and_forces(program: GaitProgram, dv, q, v, a):
     u, lam = [], []
     for qk, vk, ak in zip(q, v, a):
         rhs = model.mass_matrix(qk) @ ak + model.bias(qk, vk)
-        J = constraint_jacobian(model, qk, dv.contacts)
+        J = np.vstack([constraint_jacobian(model, qk, dv.contacts), np.eye(len(qk))[dv.locks]])
         x = np.linalg.lstsq(np.hstack([U_SCALE * B, F_SCALE * J.T]), rhs, rcond=None)[0]
         u.append(np.clip(x[:6], -1.0, 1.0))
         lam.append(x[6:])
@@ -106,12 +109,12 @@ def set_initial_guess(program: GaitProgram, guess: dict) -> None:
         for name in ("q", "v", "a", "u", "lam"):
             prog.SetInitialGuess(getattr(dv, name), g[name])
         prog.SetInitialGuess(dv.T, g["T"])
-        if dv.phase.size:
-            prog.SetInitialGuess(dv.phase, g["phase"])
         if dv.v_hip.size:
             prog.SetInitialGuess(dv.v_hip, g["v_hip"])
     for name, alpha in program.alpha.items():
         prog.SetInitialGuess(alpha, program.fits[name].alpha)
+    for name, phase in program.segment_phase.items():
+        prog.SetInitialGuess(phase, guess["segment_phase"][name])
     for impulse in program.impulses.values():
         prog.SetInitialGuess(impulse, np.zeros(impulse.size))
 

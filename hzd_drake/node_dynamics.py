@@ -106,25 +106,29 @@ class NodeFunctions:
         return np.vstack(blocks)[self._row_index(contacts)]
 
     # -- eq. (1): D(q) a + H(q, v) − B u − J_hᵀ λ = 0 -----------------------------------------
-    def dynamics(self, contacts, u_scale: float, force_scale: float):
-        """Residual over z = (q, v, a, û, λ̂) with u = u_scale·û, λ = force_scale·λ̂."""
-        n, m, rows = self.n, len(self.rows(contacts)), self.rows(contacts)
+    def dynamics(self, contacts, u_scale: float, force_scale: float, locks=()):
+        """Residual over z = (q, v, a, û, λ̂) with u = u_scale·û, λ = force_scale·λ̂; λ holds the
+        contact rows, then one generalized force per locked coordinate index in ``locks``."""
+        n, rows = self.n, self.rows(contacts)
+        m = len(rows)
         B = self.B
+        E = np.eye(n)[list(locks)]
 
         def function(z, jacobian):
             q, v, a = z[:n], z[n : 2 * n], z[2 * n : 3 * n]
             u = u_scale * z[3 * n : 3 * n + B.shape[1]]
             lam = force_scale * z[3 * n + B.shape[1] :]
+            applied = B @ u + E.T @ lam[m:]
             if not jacobian:
                 context = self.model.set_state(q, v)
-                return self._inverse_dynamics(self.plant, context, a, rows, lam) - B @ u, None
+                return self._inverse_dynamics(self.plant, context, a, rows, lam[:m]) - applied, None
             context = self._set_ad(q, v, 2 * n)
             a_ad = np.array([AutoDiffXd(x) for x in a])
-            r = self._inverse_dynamics(self.plant_ad, context, a_ad, rows, lam)
+            r = self._inverse_dynamics(self.plant_ad, context, a_ad, rows, lam[:m])
             pc = self.model.set_state(q, v)
-            J = self._rows_jacobian(contacts, pc, self.plant).reshape(m, n)
+            J = np.vstack([self._rows_jacobian(contacts, pc, self.plant).reshape(m, n), E])
             jac = np.hstack([ExtractGradient(r), self.plant.CalcMassMatrix(pc), -u_scale * B, -force_scale * J.T])
-            return ExtractValue(r).ravel() - B @ u, jac
+            return ExtractValue(r).ravel() - applied, jac
 
         return autodiff_wrap(function)
 
@@ -172,16 +176,20 @@ class NodeFunctions:
         return np.vstack([block.reshape(-1, 1, order="F") for block in blocks]).ravel()[self._row_index(contacts)]
 
     # -- Δ of a strike: D(q)(v⁺ − v⁻) − J_hᵀ Λ = 0 and J_h v⁺ = 0 -------------------------------
-    def impact(self, contacts, impulse_scale: float):
-        """Residual over z = (q, v⁻, v⁺, Λ̂), Λ = impulse_scale·Λ̂: momentum balance and J_h v⁺."""
-        n, m = self.n, len(self.rows(contacts))
+    def impact(self, contacts, impulse_scale: float, locks=()):
+        """Residual over z = (q, v⁻, v⁺, Λ̂), Λ = impulse_scale·Λ̂: momentum balance and J_h v⁺,
+        J_h holding the contact rows and then the locked coordinates' unit rows."""
+        n = self.n
+        m = len(self.rows(contacts)) + len(locks)
+        E = np.eye(n)[list(locks)]
 
         def function(z, _):
             q, vm, vp = z[:n], z[n : 2 * n], z[2 * n : 3 * n]
             Lam = impulse_scale * z[3 * n :]
             context = self._set_ad(q, np.zeros(n), n)
             M = self.plant_ad.CalcMassMatrix(context)
-            J = self._rows_jacobian(contacts, context, self.plant_ad)
+            J = np.vstack([self._rows_jacobian(contacts, context, self.plant_ad).reshape(-1, n),
+                           E.astype(object) * AutoDiffXd(1.0)])
             r = np.concatenate([M @ (vp - vm) - J.T @ Lam, J @ vp])
             dq = ExtractGradient(r)
             Mv, Jv = ExtractValue(M), ExtractValue(J)

@@ -52,6 +52,18 @@ class Runs(unittest.TestCase):
         for key in ("steps_completed", "fell", "realtime_factor", "knee_rmse_rad", "ankle_rmse_rad"):
             self.assertIn(key, summary)
 
+    def test_closed_loop_runs_through_the_hardware_stub(self):
+        # The controller talks to the station only over in-process LCM (hardware station +
+        # device emulator). It cannot match the direct loop sample for sample — on the device
+        # it ticks before the first messages arrive — but it must drive the plant; the exact
+        # equivalence for a given sensor stream is tests/test_hardware.py's.
+        loop = build_closed_loop(SUBJECT, GAIT, "sensor", hardware_stub=True)
+        result = simulate(loop, 0.15)
+        torque = result.logs["prosthesis_torque"][1]
+        self.assertTrue(np.all(np.isfinite(result.logs["state"][1])))
+        self.assertGreater(np.abs(torque[:, 20:]).max(), 1.0)
+        self.assertGreater(result.logs["state"][0].size, 100)
+
     def test_limp_human_falls_and_is_reported(self):
         loop = build_closed_loop(SUBJECT, GAIT, "pd", limp_human=True)
         result = simulate(loop, 3.0, initial_state=gait_state(loop.model, GAIT, at_rest=True))

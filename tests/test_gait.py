@@ -87,9 +87,18 @@ class ProtocolTest(GaitTestCase):
         model = Model(self.subject)
         for name, d in self.gait.domains.items():
             self.assertEqual(self.gait.alpha[name].shape, (len(output_names(name)[1]), 6))
-            self.assertEqual(self.gait.tau_range[name], hd.domain_segment(name)[1])
             self.assertEqual(self.gait.duration[name], d.duration)
             controller_outputs(model, self.gait, name)  # the controllers accept every domain
+        # One τ per Bézier segment: the segment's first domain starts it, its last ends it, and
+        # the time-based segment's two domains tile it (state-based ones do at a solution, where q
+        # is continuous at the boundary; this gait is only the seed).
+        tau = self.gait.tau_range
+        for first, second in (("rts", "rhl"), ("lts", "lhl")):
+            self.assertAlmostEqual(tau[first][0], 0.0, places=12)
+            self.assertAlmostEqual(tau[second][1], 1.0, places=12)
+        self.assertAlmostEqual(tau["lts"][1], tau["lhl"][0], places=12)
+        for alone in ("rhs", "lhs"):
+            np.testing.assert_allclose(tau[alone], (0.0, 1.0), atol=1e-12)
         lts = self.gait.domains["lts"]
         self.assertEqual(self.gait.phase_range["lts"], (lts.start, lts.start + lts.duration))
         self.assertEqual(list(self.gait.v_hip), ["rts"])

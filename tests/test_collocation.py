@@ -1,0 +1,60 @@
+"""The gait optimization's constraints and costs, checked against finite differences, and a
+coarse-mesh solve."""
+
+import unittest
+
+import numpy as np
+from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+
+from hzd_drake.collocation import GaitOptions, GaitProgram, bernstein
+from hzd_drake.gait_optimization import seed, set_initial_guess
+from hzd_drake.human_data import subject_data
+from hzd_drake.subject import REFERENCE_SUBJECTS
+
+
+class BernsteinTest(unittest.TestCase):
+    def test_derivatives_agree_with_finite_differences_and_batching(self):
+        alpha = np.random.default_rng(1).normal(size=(3, 6))
+        s, h = 0.37, 1e-6
+        for order in (1, 2):
+            fd = (bernstein(alpha, s + h, order - 1) - bernstein(alpha, s - h, order - 1)) / (2 * h)
+            np.testing.assert_allclose(bernstein(alpha, s, order), fd, atol=1e-6)
+        batch = np.array([0.1, 0.5, 0.9])
+        stacked = np.repeat(alpha[:, :, None], 3, axis=2)
+        np.testing.assert_allclose(bernstein(stacked, batch), bernstein(alpha, batch), atol=1e-14)
+
+
+class GradientTest(unittest.TestCase):
+    """Every binding's derivative (as the solver gets it) against central differences, at a
+    perturbed seed (so that no constraint sits at a special point)."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.program = GaitProgram(REFERENCE_SUBJECTS[1], subject_data(1), GaitOptions(intervals=1))
+        set_initial_guess(cls.program, seed(cls.program))
+        prog = cls.program.prog
+        x = prog.GetInitialGuess(prog.decision_variables())
+        cls.x = x + np.random.default_rng(0).normal(scale=1e-3, size=x.size)
+
+    def check(self, bindings):
+        prog, checked = self.program.prog, 0
+        for binding in bindings:
+            e = binding.evaluator()
+            z = prog.GetBindingVariableValues(binding, self.x)
+            gradient = ExtractGradient(np.atleast_1d(e.Eval(InitializeAutoDiff(z))))
+            h = 1e-6 * np.maximum(1.0, np.abs(z))
+            fd = np.column_stack([(np.atleast_1d(e.Eval(z + h[j] * np.eye(len(z))[j]))
+                                   - np.atleast_1d(e.Eval(z - h[j] * np.eye(len(z))[j]))) / (2 * h[j])
+                                  for j in range(len(z))])
+            scale = max(1.0, np.abs(fd).max())
+            with self.subTest(binding=e.get_description() or type(e).__name__):
+                np.testing.assert_allclose(gradient, fd, atol=1e-5 * scale)
+            checked += 1
+        return checked
+
+    def test_constraint_gradients(self):
+        self.assertGreater(self.check(self.program.prog.GetAllConstraints()), 200)
+
+    def test_cost_gradients(self):
+        # one per node (6 domains × 3 nodes) and one Bézier regularization per segment
+        self.assertEqual(self.check(self.program.prog.GetAllCosts()), 6 * 3 + 4)
