@@ -72,8 +72,11 @@ def cmd_model(args) -> None:
 
 def cmd_experiment(args) -> None:
     """The main job. Until closed-loop walking exists it builds, describes and draws both
-    reference subjects' models."""
+    reference subjects' models, their human-data fits and their shipped optimized gaits."""
+    from hzd_drake import human_data as hd
     from hzd_drake.describe import describe
+    from hzd_drake.figures import joint_rmse, plot_gait
+    from hzd_drake.gait import load_shipped_gait
     from hzd_drake.render import render_standing
     from hzd_drake.subject import REFERENCE_SUBJECTS
     from hzd_drake.urdf import write_atomically, write_model
@@ -85,7 +88,17 @@ def cmd_experiment(args) -> None:
         print(f"[{time.perf_counter() - start:5.1f} s] subject {number}: model, description, picture", flush=True)
         files += [str(p) for p in write_model(subject, out / "urdf")]
         figures.append(str(render_standing(subject, out / "figures" / f"{subject.name}_model.png")))
-        subjects.append(describe(subject))
+        data = hd.subject_data(number)
+        figures += [str(p) for p in hd.plot_fits(data, hd.fit_domains(data), out / "figures" / f"{subject.name}_human_fits.png")]
+        gait = load_shipped_gait(number)
+        figures.append(str(plot_gait(gait, data, out / "figures" / f"{subject.name}_gait.png")))
+        description = describe(subject)
+        description["shipped_gait"] = {
+            "status": gait.status, "max_constraint_violation": gait.max_constraint_violation,
+            "period_s": gait.period, "stride_m": gait.stride_length,
+            "joint_rmse_vs_human_rad": joint_rmse(gait, data),
+        }
+        subjects.append(description)
     summary = out / "subjects.json"
     write_atomically(summary, json.dumps(subjects, indent=2) + "\n")
     lines = [f"  {s['subject']['name']}: {s['total_mass_kg']:.2f} kg, lift {100 * s['dimensions_m']['shoe_lift_m']:.1f} cm"
@@ -266,7 +279,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--human-data", help="gait CSV (default: the subject's shipped data set)")
     p.add_argument("--solver", choices=("ipopt", "snopt"), default="ipopt")
     p.add_argument("--out", help="gait file to write (default: SUBJECT_gait.json)")
-    p.add_argument("--intervals", type=int, default=3, help="Hermite-Simpson intervals per domain")
+    p.add_argument("--intervals", type=int, default=2,
+                   help="Hermite-Simpson intervals per domain (default 2, the shipped gaits' mesh)")
     p.add_argument("--max-iterations", type=int, default=3000)
     p.add_argument("--tolerance", type=float, default=1e-6)
     p.add_argument("--quiet", action="store_true", help="no solver progress output")

@@ -64,7 +64,8 @@ class GaitOptions:
     stride_time_s: float | None = None  # None: from the subject's leg length
     duration_bounds: tuple[float, float] = (0.5, 2.0)  # × the human-data durations
     min_phase_increase: float = 1e-3
-    min_phase_span_fraction: float = 0.5  # of the human data's span: keeps ∂τ/∂δ bounded
+    min_phase_span_fraction: float = 0.5  # of the human data's span: keeps ∂τ/∂δ bounded …
+    min_phase_span: float = 0.03  # … and at least this (rad or m), where the data's is not positive
     alpha_weight: float = 0.01  # on Σ((α − α^H)/σ_θ)²: the nodes leave some α directions free
 
     @property
@@ -328,6 +329,10 @@ class GaitProgram:
         q0, q1 = (self._joint_configuration(fit.bezier.value(s)) for s in (0.0, 1.0))
         return float(c @ (q1 - q0))
 
+    def min_phase_span(self, segment: str) -> float:
+        o = self.options
+        return max(o.min_phase_span_fraction * self.human_phase_span(segment), o.min_phase_span)
+
     def _joint_configuration(self, angles: np.ndarray) -> np.ndarray:
         q = np.zeros(self.model.num_positions)
         q[[self.model.index(name) for name in JOINTS]] = angles
@@ -341,8 +346,7 @@ class GaitProgram:
         for dv, k, bound in ((domains[0], 0, d0), (domains[-1], last, d1)):
             c = delta_row(self.angles, dv.name)
             self.prog.AddLinearEqualityConstraint(np.append(c, -1.0)[None, :], [0.0], np.append(dv.q[k], bound))
-        span = max(self.options.min_phase_span_fraction * self.human_phase_span(segment),
-                   self.options.min_phase_increase)
+        span = self.min_phase_span(segment)
         self.prog.AddLinearConstraint(np.array([[-1.0, 1.0]]), [span], [np.inf], np.array([d0, d1]))
         step = self.options.min_phase_increase / (last * len(domains))
         for dv in domains:

@@ -313,9 +313,12 @@ class Gait:
                 put(dv.v_hip, [d.v_hip])
             if dv.name in program.impulses:
                 put(program.impulses[dv.name], d.impulse / IMPULSE_SCALE)
-        for name, phase in program.segment_phase.items():  # δ⁰ of its first domain, δᶠ of its last
-            domains = [d for d in self.domains.values() if d.segment == name]
-            put(phase, (domains[0].phase_range[0], domains[-1].phase_range[1]))
+        for name, phase in program.segment_phase.items():
+            # The segment's (δ⁰, δᶠ) from its first domain's δ and τ ranges (τ is affine in δ).
+            d = next(d for d in self.domains.values() if d.segment == name)
+            (lo, hi), (t_lo, t_hi) = d.phase_range, d.tau_range
+            span = (hi - lo) / (t_hi - t_lo)
+            put(phase, (lo - t_lo * span, lo - t_lo * span + span))
         if np.isnan(x).any():
             raise ValueError(f"the gait leaves {int(np.isnan(x).sum())} decision variable(s) of the program unset")
         return x
@@ -600,12 +603,11 @@ def _options(doc: _Fields) -> GaitOptions:
         if not isinstance(doc.raw(integer), int) or isinstance(doc.raw(integer), bool) or doc.raw(integer) < 1:
             doc.fail(f"'options.{integer}' must be a positive integer, got {doc.raw(integer)!r}")
     bounds = doc.array("duration_bounds", (2,))
-    return GaitOptions(
-        intervals=doc.raw("intervals"), degree=doc.raw("degree"), angle_sigma_rad=doc.number("angle_sigma_rad"),
-        torque_reference_nm=doc.number("torque_reference_nm"),
-        stride_time_s=doc.number("stride_time_s", optional=True), duration_bounds=(float(bounds[0]), float(bounds[1])),
-        min_phase_increase=doc.number("min_phase_increase"),
-    )
+    special = {"intervals": doc.raw("intervals"), "degree": doc.raw("degree"),
+               "stride_time_s": doc.number("stride_time_s", optional=True),
+               "duration_bounds": (float(bounds[0]), float(bounds[1]))}
+    numbers = {name: doc.number(name) for name in names if name not in special}
+    return GaitOptions(**special, **numbers)
 
 
 def _domain(doc: _Fields, name: str, nodes: int, n: int, nu: int) -> DomainTrajectory:
@@ -613,7 +615,7 @@ def _domain(doc: _Fields, name: str, nodes: int, n: int, nu: int) -> DomainTraje
     if doc.string("segment") != segment.name:
         doc.fail(f"'{doc.where}.segment' is {doc.string('segment')!r}, expected {segment.name!r}")
     tau_range = tuple(doc.array("tau_range", (2,)))
-    if not 0.0 <= tau_range[0] < tau_range[1] <= 1.0 + 1e-9:
+    if not -1e-9 <= tau_range[0] < tau_range[1] <= 1.0 + 1e-9:
         doc.fail(f"'{doc.where}.tau_range' must be an increasing part of [0, 1], got {list(tau_range)}")
     duration = doc.number("duration_s")
     if duration <= 0:

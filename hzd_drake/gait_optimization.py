@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.solvers import IpoptSolver, SnoptSolver, SolverOptions
 
-from hzd_drake.collocation import F_SCALE, U_SCALE, GaitProgram
+from hzd_drake.collocation import F_SCALE, IMPULSE_SCALE, U_SCALE, GaitProgram
 from hzd_drake.domain_dynamics import constraint_jacobian, constraint_jdot_v
 from hzd_drake.human_data import DOMAIN_PERCENT, JOINTS
 from hzd_drake.phase import delta_row
@@ -22,9 +22,27 @@ from hzd_drake.phase import delta_row
 SOLVERS = {"ipopt": IpoptSolver, "snopt": SnoptSolver}
 
 
-def _pose(program: GaitProgram, q: np.ndarray, angles: np.ndarray, contacts, anchors: dict) -> np.ndarray:
-    """The configuration nearest to the human joint ``angles`` with an upright torso, unloaded
-    springs and the domain's ``contacts`` on the ground (at their anchored x: no slip).
+def _monotone_phase_lean(program: GaitProgram, dv, q: np.ndarray):
+    """Torso pitches that make the domain's phase variable δ rise steadily, if it does not rise
+    with the torso upright (it need not: δ_rhs is the socket pitch, and in some subjects' data
+    the hip keeps flexing after heel strike); None if it already does. δ is linear in q_pitch."""
+    if dv.segment not in program.segment_phase:
+        return None
+    c = delta_row(program.angles, dv.name)
+    delta = q @ c
+    if np.all(np.diff(delta) > 0):
+        return None
+    share = len(program._segment_domains(dv.segment))
+    rise = max(delta[-1] - delta[0], program.min_phase_span(dv.segment) / share)
+    target = delta[0] + dv.node_fraction * rise
+    i = program.model.index("q_pitch")
+    return q[:, i] + (target - delta) / c[i]
+
+
+def _pose(program: GaitProgram, q: np.ndarray, angles: np.ndarray, contacts, anchors: dict,
+          pitch: float = 0.0) -> np.ndarray:
+    """The configuration nearest to the human joint ``angles`` with the torso at ``pitch``,
+    unloaded springs and the domain's ``contacts`` on the ground (at their anchored x: no slip).
 
     Gauss–Newton on weighted residuals; the contacts weigh most, so double support is met by
     small changes of the joint angles rather than by tilting the torso."""
@@ -41,7 +59,7 @@ def _pose(program: GaitProgram, q: np.ndarray, angles: np.ndarray, contacts, anc
                 residual.append(100.0 * (p[i, 0] - anchors[name]))
                 rows.append(100.0 * J[2 * i])
         eye = np.eye(model.num_positions)
-        residual = np.concatenate([residual, q[joints] - angles, 3.0 * q[upright]])
+        residual = np.concatenate([residual, q[joints] - angles, 3.0 * (q[upright] - [pitch, 0.0, 0.0])])
         rows = np.vstack(rows + [eye[joints], 3.0 * eye[upright]])
         step = np.linalg.lstsq(rows, residual, rcond=None)[0]
         q = q - step
@@ -59,17 +77,24 @@ def seed(program: GaitProgram) -> dict:
         fit = program.fits[dv.segment]
         start, end = DOMAIN_PERCENT[dv.name]
         T = program.nominal_duration(dv.name)
-        qs = []
-        for k in range(o.nodes):
-            q = qs[-1].copy() if qs else np.zeros(model.num_positions)
-            if not anchors:
-                q[model.index("q_z")] = 0.9  # roughly standing, for the first solve
-            angles = fit.at_percent(start + dv.node_fraction[k] * (end - start))
-            q = _pose(program, q, angles, dv.contacts, {c: anchors[c] for c in dv.contacts if c in anchors})
-            if not anchors:
-                q[model.index("q_x")] = 0.0  # the cycle starts at q_x = 0
-            anchors = dict(zip(dv.contacts, model.contact_positions(q, dv.contacts)[:, 0]))
-            qs.append(q)
+        pitch = np.zeros(o.nodes)
+        for attempt in range(2):
+            qs, start_anchors = [], anchors
+            for k in range(o.nodes):
+                q = qs[-1].copy() if qs else np.zeros(model.num_positions)
+                if not anchors:
+                    q[model.index("q_z")] = 0.9  # roughly standing, for the first solve
+                angles = fit.at_percent(start + dv.node_fraction[k] * (end - start))
+                q = _pose(program, q, angles, dv.contacts, {c: anchors[c] for c in dv.contacts if c in anchors},
+                          pitch[k])
+                if not anchors:
+                    q[model.index("q_x")] = 0.0  # the cycle starts at q_x = 0
+                anchors = dict(zip(dv.contacts, model.contact_positions(q, dv.contacts)[:, 0]))
+                qs.append(q)
+            lean = _monotone_phase_lean(program, dv, np.array(qs))
+            if lean is None:
+                break
+            pitch, anchors = lean, start_anchors
         q = np.array(qs)
         q[:, dv.locks] = 0.0  # a swing sole's spring is at rest
         t = dv.node_fraction * T
@@ -84,7 +109,7 @@ def seed(program: GaitProgram) -> dict:
         domains = program._segment_domains(segment)
         first, last = guess[domains[0].name]["q"][0], guess[domains[-1].name]["q"][-1]
         d0, d1 = delta_row(program.angles, domains[0].name) @ first, delta_row(program.angles, domains[-1].name) @ last
-        guess["segment_phase"][segment] = np.array([d0, max(d1, d0 + 0.01)])
+        guess["segment_phase"][segment] = np.array([d0, max(d1, d0 + program.min_phase_span(segment))])
     return guess
 
 
@@ -142,20 +167,43 @@ def max_violation(program: GaitProgram, x: np.ndarray) -> float:
     return worst
 
 
+def _checkpoint(program: GaitProgram, path, every_s: float):
+    """A visualization callback that saves the solver's latest iterate every ``every_s`` s, so
+    a long or interrupted solve leaves a warm start behind."""
+    last = [time.perf_counter()]
+
+    def save(x):
+        if time.perf_counter() - last[0] > every_s:
+            np.save(path, x)
+            last[0] = time.perf_counter()
+
+    program.prog.AddVisualizationCallback(save, program.prog.decision_variables())
+
+
 def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 3000, tolerance: float = 1e-6,
-          verbose: bool = False, initial_guess: dict | None = None) -> SolveReport:
-    """Solve from ``initial_guess`` (default: the human-data seed) with IPOPT or SNOPT."""
+          optimality_tolerance: float = 1e-3, verbose: bool = False, initial_guess=None,
+          checkpoint=None) -> SolveReport:
+    """Solve from ``initial_guess`` (a seed dict, or a decision vector; default: the human-data
+    seed) with IPOPT or SNOPT. ``tolerance`` bounds the constraint violation, which is what
+    makes the result a gait; ``optimality_tolerance`` the (scaled) KKT error — loose, because
+    with the limited-memory Hessian Drake gives IPOPT the last digits of optimality cost far
+    more iterations than they are worth. ``checkpoint``: a .npy path for the latest iterate."""
     if solver not in SOLVERS:
         raise ValueError(f"solver must be one of {sorted(SOLVERS)}, got {solver!r}")
-    set_initial_guess(program, initial_guess or seed(program))
+    if isinstance(initial_guess, np.ndarray):
+        program.prog.SetInitialGuessForAllVariables(initial_guess)
+    else:
+        set_initial_guess(program, initial_guess or seed(program))
+    if checkpoint is not None:
+        _checkpoint(program, checkpoint, every_s=10.0)
     engine = SOLVERS[solver]()
     if not engine.available():
         raise RuntimeError(f"{solver} is not available in this Drake build")
     options = SolverOptions()
     sid = engine.solver_id()
     if solver == "ipopt":
-        options.SetOption(sid, "tol", tolerance)
-        options.SetOption(sid, "constr_viol_tol", tolerance)
+        options.SetOption(sid, "tol", optimality_tolerance)
+        options.SetOption(sid, "constr_viol_tol", 0.1 * tolerance)
         options.SetOption(sid, "max_iter", max_iterations)
         options.SetOption(sid, "print_level", 5 if verbose else 0)
         options.SetOption(sid, "print_frequency_iter", 10)
@@ -164,8 +212,8 @@ def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 
         options.SetOption(sid, "spral_scaling", "none")
     else:
         options.SetOption(sid, "Major iterations limit", max_iterations)
-        options.SetOption(sid, "Major optimality tolerance", tolerance)
-        options.SetOption(sid, "Major feasibility tolerance", tolerance)
+        options.SetOption(sid, "Major optimality tolerance", optimality_tolerance)
+        options.SetOption(sid, "Major feasibility tolerance", 0.1 * tolerance)
         options.SetOption(sid, "Iterations limit", 10**7)
         if verbose:
             options.SetOption(sid, "Print file", "/dev/stdout")
@@ -180,3 +228,50 @@ def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 
     x = result.GetSolution()
     return SolveReport(solver, result.is_success(), status, iterations, elapsed, result.get_optimal_cost(),
                        max_violation(program, x), x)
+
+
+def guess_from_gait(program: GaitProgram, gait) -> np.ndarray:
+    """A decision vector for ``program`` from an optimized ``gait`` on any mesh: nodes resampled
+    within each domain (Hermite on (q, q̇) and (q̇, q̈), linear in a and the forces), the §III
+    parameters and impulses copied. Mesh refinement: solve coarse, then warm-start fine."""
+    prog = program.prog
+    x = prog.GetInitialGuess(prog.decision_variables())
+
+    def put(variables, values):
+        x[prog.FindDecisionVariableIndices(list(np.ravel(variables)))] = np.ravel(values)
+
+    for dv in program.domains:
+        d = gait.domains[dv.name]
+        t = dv.node_fraction * d.duration
+        linear = lambda nodes: np.array([np.interp(t, d.t, column) for column in np.asarray(nodes).T]).T
+        q = np.array([gait.sample(d.start + min(ti, d.duration * (1 - 1e-12)))[0] for ti in t])
+        q[:, gait.coordinates.index("q_x")] = linear(d.q)[:, gait.coordinates.index("q_x")]
+        put(dv.q, q)
+        put(dv.v, np.array([_hermite_rate(d, ti) for ti in t]))
+        put(dv.a, linear(d.a))
+        put(dv.u, linear(d.u) / U_SCALE)
+        if d.lam.size:
+            put(dv.lam, linear(d.lam) / F_SCALE)
+        put([dv.T], [d.duration])
+        if dv.v_hip.size:
+            put(dv.v_hip, [d.v_hip])
+        if dv.name in program.impulses:
+            put(program.impulses[dv.name], d.impulse / IMPULSE_SCALE)
+    for name, alpha in program.alpha.items():
+        put(alpha, gait.segment_alpha[name])
+    for name, phase in program.segment_phase.items():
+        d = next(d for d in gait.domains.values() if d.segment == name)
+        (lo, hi), (t_lo, t_hi) = d.phase_range, d.tau_range
+        span = (hi - lo) / (t_hi - t_lo)
+        put(phase, (lo - t_lo * span, lo - t_lo * span + span))
+    return x
+
+
+def _hermite_rate(d, t: float) -> np.ndarray:
+    """q̇ at time t within domain trajectory d: the cubic Hermite on (q̇, q̈)."""
+    k = min(max(int(np.searchsorted(d.t, t, side="right")) - 1, 0), len(d.t) - 2)
+    h = d.t[k + 1] - d.t[k]
+    s = (t - d.t[k]) / h
+    s2, s3 = s * s, s**3
+    return ((2 * s3 - 3 * s2 + 1) * d.v[k] + (s3 - 2 * s2 + s) * h * d.a[k]
+            + (-2 * s3 + 3 * s2) * d.v[k + 1] + (s3 - s2) * h * d.a[k + 1])

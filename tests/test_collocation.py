@@ -58,3 +58,29 @@ class GradientTest(unittest.TestCase):
     def test_cost_gradients(self):
         # one per node (6 domains × 3 nodes) and one Bézier regularization per segment
         self.assertEqual(self.check(self.program.prog.GetAllCosts()), 6 * 3 + 4)
+
+
+class CoarseSolveTest(unittest.TestCase):
+    """The whole pipeline on a coarse mesh, from the human-data seed, as CI can afford it:
+    IPOPT converges, the re-evaluated constraint violation is ≤ 1e-6, and the gait file
+    written from it reproduces its own decision vector."""
+
+    def test_subject_1_two_intervals(self):
+        import tempfile
+        from pathlib import Path
+
+        from hzd_drake.gait import Gait
+        from hzd_drake.gait_optimization import guess_from_gait, max_violation, solve
+
+        program = GaitProgram(REFERENCE_SUBJECTS[1], subject_data(1), GaitOptions(intervals=2))
+        report = solve(program, "ipopt")
+        self.assertTrue(report.success, report.status)
+        gait = Gait.from_solution(program, report)
+        self.assertLessEqual(gait.max_constraint_violation, 1e-6)
+        with tempfile.TemporaryDirectory() as tmp:
+            loaded = Gait.load(gait.save(Path(tmp) / "g.json"), REFERENCE_SUBJECTS[1])
+        x = guess_from_gait(program, loaded)  # same mesh: the nodes come back exactly
+        np.testing.assert_allclose(x, report.x, atol=1e-9)
+        self.assertLessEqual(max_violation(program, x), 1e-6)
+        self.assertGreater(gait.stride_length, 0.3)  # it walks forward
+        self.assertTrue(0.5 < gait.period < 2.0)
