@@ -79,7 +79,8 @@ def cmd_experiment(args) -> None:
     from hzd_drake.gait import load_shipped_gait
     from hzd_drake.render import render_standing
     from hzd_drake.subject import REFERENCE_SUBJECTS
-    from hzd_drake.urdf import write_atomically, write_model
+    from hzd_drake.atomic import write_text
+    from hzd_drake.urdf import write_model
 
     out = Path(args.out)
     files, figures, subjects = [], [], []
@@ -100,7 +101,7 @@ def cmd_experiment(args) -> None:
         }
         subjects.append(description)
     summary = out / "subjects.json"
-    write_atomically(summary, json.dumps(subjects, indent=2) + "\n")
+    write_text(summary, json.dumps(subjects, indent=2) + "\n")
     lines = [f"  {s['subject']['name']}: {s['total_mass_kg']:.2f} kg, lift {100 * s['dimensions_m']['shoe_lift_m']:.1f} cm"
              for s in subjects]
     lines.append(f"wrote {len(files)} URDF files, {len(figures)} figures and {summary} under {out}/")
@@ -179,11 +180,11 @@ def cmd_simulate(args) -> None:
         meshcat.StartRecording()
     result = simulate(loop, duration, initial_state=gait_state(loop.model, gait))
     if meshcat is not None:
-        from hzd_drake.urdf import write_atomically
+        from hzd_drake.atomic import write_text
 
         meshcat.StopRecording()
         meshcat.PublishRecording()
-        write_atomically(Path(args.meshcat_html), meshcat.StaticHtml())
+        write_text(args.meshcat_html, meshcat.StaticHtml())
     summary = result.summary()
     out = {"steps_completed": summary["steps_completed"], "fell": summary["fell"],
            "fall_reason": summary["fall_reason"], "knee_rmse_rad": summary["knee_rmse_rad"],

@@ -67,6 +67,7 @@ class GaitOptions:
     min_phase_span_fraction: float = 0.5  # of the human data's span: keeps ∂τ/∂δ bounded …
     min_phase_span: float = 0.03  # … and at least this (rad or m), where the data's is not positive
     alpha_weight: float = 0.01  # on Σ((α − α^H)/σ_θ)²: the nodes leave some α directions free
+    strike_clearance_m: float = 0.0  # > 0: the other point of a striking sole that far up
 
     @property
     def nodes(self) -> int:
@@ -392,6 +393,14 @@ class GaitProgram:
         last = self.options.nodes - 1
         if guard.kind == "height":
             self.prog.AddConstraint(self.functions.heights([guard.point]), [0.0], [0.0], dv.q[last])
+            # A margin: the strike must come from the guard's point, not graze in with the sole
+            # flat (the exact model would see the other point touch first).
+            sole = self.model.plant.GetFrameByName(guard.point).body().name()
+            others = [p for p in CONTACT_POINTS if p != guard.point and p not in dv.contacts
+                      and self.model.plant.GetFrameByName(p).body().name() == sole]
+            if others and self.options.strike_clearance_m > 0:
+                self.prog.AddConstraint(self.functions.heights(others), np.full(len(others), self.options.strike_clearance_m),
+                                        np.full(len(others), np.inf), dv.q[last])
         else:
             self.prog.AddBoundingBoxConstraint(0.0, 0.0, dv.lam[last, dv.rows.index((guard.point, "z"))])
 

@@ -10,6 +10,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from hzd_drake import human_data as hd
+from hzd_drake.atomic import save_figure
 
 TITLES = {
     "theta_lh": "left hip flexion",
@@ -63,9 +64,4 @@ def plot_gait(gait, data: hd.HumanData, path: str | os.PathLike) -> Path:
     fig.suptitle(f"{gait.subject.name}: optimized six-domain gait, period {gait.period:.3f} s, "
                  f"stride {gait.stride_length:.2f} m ({gait.solver}: {gait.status}) vs '{data.name}'", fontsize=10)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
-    fig.savefig(tmp)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, path)

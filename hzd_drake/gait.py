@@ -49,7 +49,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -57,6 +56,7 @@ from pathlib import Path
 import numpy as np
 
 from hzd_drake import human_data as hd
+from hzd_drake.atomic import atomic_path
 from hzd_drake.collocation import F_SCALE, IMPULSE_SCALE, U_SCALE, GaitOptions, GaitProgram
 from hzd_drake.gait_optimization import SolveReport, max_violation
 from hzd_drake.hybrid import six_domain_walk
@@ -359,15 +359,9 @@ class Gait:
         """Write the gait to ``path`` atomically: a temporary file beside it, then os.replace, so
         a failure leaves neither a half-written file nor the temporary behind."""
         path = Path(path)
-        fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w") as stream:
-                json.dump(_to_document(self), stream, indent=1, allow_nan=False)
-                stream.write("\n")
-            os.replace(temporary, path)
-        except BaseException:
-            os.unlink(temporary)
-            raise
+        with atomic_path(path) as temporary, open(temporary, "w") as stream:
+            json.dump(_to_document(self), stream, indent=1, allow_nan=False)
+            stream.write("\n")
         return path
 
     @classmethod

@@ -32,7 +32,6 @@ from __future__ import annotations
 import csv
 import io
 import os
-import tempfile
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -41,6 +40,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
+from hzd_drake.atomic import save_figure
 from hzd_drake.bezier import Bezier, fit
 
 
@@ -357,7 +357,7 @@ def plot_fits(data: HumanData, fits: dict[str, SegmentFit], path: str | os.PathL
     figure = _fits_figure(data, fits)
     targets = [path] + ([path.with_suffix(".png")] if path.suffix.lower() == ".pdf" else [])
     for target in targets:
-        _save_atomically(figure, target)
+        save_figure(figure, target, dpi=130)
     return targets
 
 
@@ -405,16 +405,3 @@ def _shade_domains(ax, label: bool) -> None:
         if label:
             ax.text((start + end) / 2, 1.01, domain, transform=ax.get_xaxis_transform(),
                     ha="center", va="bottom", fontsize=9, fontweight="bold")
-
-
-def _save_atomically(figure: Figure, target: Path) -> None:
-    """Write via a temporary file so a failed save leaves no half-written figure behind."""
-    fd, temporary = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}.",
-                                     suffix=target.suffix)
-    os.close(fd)
-    try:
-        figure.savefig(temporary, dpi=130)
-        os.replace(temporary, target)
-    except BaseException:
-        os.unlink(temporary)
-        raise

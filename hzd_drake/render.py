@@ -12,6 +12,7 @@ from matplotlib.patches import Circle, Polygon
 from pydrake.geometry import Box, Role, Sphere
 from pydrake.systems.framework import DiagramBuilder
 
+from hzd_drake.atomic import save_figure
 from hzd_drake.body import body_plan
 from hzd_drake.model import CONTACT_POINTS, Model
 from hzd_drake.subject import Subject
@@ -98,9 +99,4 @@ def render_standing(subject: Subject, path: Path) -> Path:
         fontsize=8.5,
     )
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")
-    fig.savefig(tmp)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, path)

@@ -14,11 +14,10 @@ standard ``<dynamics damping>``). Drake ignores the latter.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+from hzd_drake.atomic import write_text
 from hzd_drake.body import BodyPlan, Joint, Link, body_plan, prosthesis_plan
 from hzd_drake.subject import Subject
 
@@ -140,23 +139,10 @@ def model_files(subject: Subject) -> dict[str, str]:
     }
 
 
-def write_atomically(path: Path, text: str) -> None:
-    """Write via a temporary file in the same folder, so no half-written file is ever seen."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def write_model(subject: Subject, out_dir: Path) -> list[Path]:
     """Write the subject's URDF files into ``out_dir``; returns their paths."""
     paths = []
     for name, text in model_files(subject).items():
-        write_atomically(Path(out_dir) / name, text)
+        write_text(Path(out_dir) / name, text)
         paths.append(Path(out_dir) / name)
     return paths
