@@ -121,16 +121,21 @@ def cmd_optimize(args) -> None:
     from hzd_drake import human_data as hd
     from hzd_drake.collocation import GaitOptions, GaitProgram
     from hzd_drake.gait import Gait
-    from hzd_drake.gait_optimization import solve
+    from hzd_drake.gait_optimization import guess_from_gait, solve
 
     subject = subject_from_args(args)
     data = hd.load_human_data(args.human_data) if args.human_data else hd.subject_data(_data_set_number(subject))
     out = Path(args.out) if args.out else Path(f"{subject.name}_gait.json")
     program = GaitProgram(subject, data, GaitOptions(intervals=args.intervals))
+    start = "the human-data seed"
+    guess = None
+    if args.warm_start:  # mesh refinement: a solved gait resampled onto this mesh
+        guess = guess_from_gait(program, Gait.load(args.warm_start, subject))
+        start = args.warm_start
     print(f"{subject.name}: {program.prog.num_vars()} variables, {len(program.prog.GetAllConstraints())} "
-          f"constraint bindings; solving with {args.solver} ...", flush=True)
+          f"constraint bindings; solving with {args.solver} from {start} ...", flush=True)
     report = solve(program, args.solver, max_iterations=args.max_iterations, tolerance=args.tolerance,
-                   verbose=not args.quiet)
+                   verbose=not args.quiet, initial_guess=guess)
     gait = Gait.from_solution(program, report, human_data_path=args.human_data)
     gait.save(out)
     result = {
@@ -282,6 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="gait file to write (default: SUBJECT_gait.json)")
     p.add_argument("--intervals", type=int, default=2,
                    help="Hermite-Simpson intervals per domain (default 2, the shipped gaits' mesh)")
+    p.add_argument("--warm-start", help="start from this gait file (e.g. a coarser mesh's solution)")
     p.add_argument("--max-iterations", type=int, default=3000)
     p.add_argument("--tolerance", type=float, default=1e-6)
     p.add_argument("--quiet", action="store_true", help="no solver progress output")
