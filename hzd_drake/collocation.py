@@ -280,9 +280,12 @@ class GaitProgram:
         return names, self.angles.rows(names), [JOINTS.index(n) for n in names]
 
     def _add_outputs(self, dv: DomainVariables, first: bool) -> None:
-        """ÿ₂ = 0 and ẏ₁ = 0 at every node; y = ẏ = 0 at the first node for the outputs the
-        domain brings (all after an impact; after an identity reset only those the previous
-        domain did not already hold on the same Bézier)."""
+        """The outputs on the zero dynamics: y₂ = 0 at every node after the first, where ÿ₂ = 0
+        holds instead, with y = ẏ = 0 for the outputs the domain brings (all after an impact;
+        after an identity reset only those the previous domain did not already hold on the same
+        Bézier); ẏ₁ = 0 at every node. Position level at the nodes rather than ÿ₂ = 0 everywhere:
+        y is nonlinear in q through τ(q), and held only at acceleration level it drifts between
+        the nodes by as much as 0.1 rad on these meshes; the row count per node is the same."""
         n, degree = self.model.num_positions, self.options.degree
         names, S, rows = self._output_rows(dv)
         alpha = self.alpha[dv.segment][rows]
@@ -294,13 +297,15 @@ class GaitProgram:
             return q, v, a, Z[3 * n : 3 * n + na].reshape(n2, degree + 1, -1), Z[3 * n + na :]
 
         for k in range(self.options.nodes):
-            def ydd(Z, k=k):
+            def held(Z, k=k):
                 q, v, a, al, par = unpack(Z)
                 s, sd, sdd = self.phase_terms(dv, k, q, v, a, par)
+                if k:
+                    return S @ q - bernstein(al, s)
                 return S @ a - bernstein(al, s, 2) * sd**2 - bernstein(al, s, 1) * sdd
 
             variables = np.concatenate([dv.q[k], dv.v[k], dv.a[k], alpha.ravel(), params])
-            self.prog.AddConstraint(complex_step(ydd), np.zeros(n2), np.zeros(n2), variables,
+            self.prog.AddConstraint(complex_step(held), np.zeros(n2), np.zeros(n2), variables,
                                     description=f"outputs_{dv.name}[{k}]")
         previous = set(output_names(self._previous(dv.name))[1])
         fresh = [i for i, name in enumerate(names) if first or name not in previous]
