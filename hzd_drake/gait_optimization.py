@@ -15,7 +15,7 @@ import numpy as np
 from pydrake.solvers import IpoptSolver, SnoptSolver, SolverOptions
 
 from hzd_drake.collocation import F_SCALE, IMPULSE_SCALE, U_SCALE, GaitProgram
-from hzd_drake.domain_dynamics import constraint_jacobian, constraint_jdot_v
+from hzd_drake.domain_dynamics import constraint_jacobian
 from hzd_drake.human_data import DOMAIN_PERCENT, JOINTS
 from hzd_drake.phase import delta_row
 

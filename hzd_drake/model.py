@@ -221,7 +221,6 @@ class Model:
     def contact_positions(self, q: np.ndarray, names=CONTACT_POINTS) -> np.ndarray:
         """Positions (x, z) of the named contact points, shape (len(names), 2)."""
         context = self.set_state(q)
-        world = self.plant.world_frame()
         return np.array([f.CalcPoseInWorld(context).translation()[[0, 2]] for f in self._frames(names)])
 
     def contact_jacobian(self, q: np.ndarray, names=CONTACT_POINTS) -> np.ndarray:

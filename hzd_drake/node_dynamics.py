@@ -153,7 +153,6 @@ class NodeFunctions:
     def contact_acceleration(self, contacts):
         """J_h a + J̇_h v over z = (q, v, a): the acceleration-level holonomic constraint of eq. (1)."""
         n, rows = self.n, self.rows(contacts)
-        world = self.plant_ad.world_frame()
 
         def function(z, jacobian):
             q, v, a = z[:n], z[n : 2 * n], z[2 * n :]

@@ -117,7 +117,7 @@ class IdClfQp:
 
     def qp_data(self, terms, outputs, clf, nu_pd, F_f, insole) -> QpData:
         """Eq. (ID-CLF-QP+Ff+Fg) at one tick as matrices (``outputs``: an ``OutputState``)."""
-        nv, nu = self.nv, self.nu
+        nv = self.nv
         w = self.config.holonomic_weight
         Jc = np.vstack([outputs.J, w * terms.Jh])
         target = np.concatenate([nu_pd, np.zeros(terms.Jh.shape[0])]) - np.concatenate(
