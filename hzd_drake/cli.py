@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -15,6 +17,44 @@ from hzd_drake.subject import SEXES, Subject, SubjectError, reference_subject
 
 class CliError(Exception):
     """A user error: printed without a traceback, exit status 2."""
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an integer ≥ 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def _output(path: str, flag: str, directory: bool = False) -> Path:
+    """``path`` of an output file (or folder), refused before any work is done if it cannot be
+    written: it exists as the other kind, or its nearest existing ancestor is not a writable
+    folder."""
+    path = Path(path)
+    if path.exists() and path.is_dir() != directory:
+        kinds = ("file", "folder") if directory else ("folder", "file")
+        raise CliError(f"{flag} {path}: is a {kinds[0]}, expected a {kinds[1]}")
+    ancestor = next(p for p in (path if directory else path.parent, *path.parents) if p.exists())
+    if not ancestor.is_dir():
+        raise CliError(f"{flag} {path}: {ancestor} is not a folder")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise CliError(f"{flag} {path}: folder {ancestor} is not writable")
+    return path
 
 
 def _add_subject_arguments(parser: argparse.ArgumentParser) -> None:
@@ -66,15 +106,17 @@ def cmd_describe(args) -> None:
 def cmd_model(args) -> None:
     from hzd_drake.urdf import write_model
 
-    paths = write_model(subject_from_args(args), Path(args.out))
+    paths = write_model(subject_from_args(args), _output(args.out, "--out", directory=True))
     _print_result(args, {"files": [str(p) for p in paths]}, [f"wrote {p}" for p in paths])
 
 
 def cmd_experiment(args) -> None:
-    """The main job. Until closed-loop walking exists it builds, describes and draws both
-    reference subjects' models, their human-data fits and their shipped optimized gaits."""
+    """The main job (DESIGN §6): both reference subjects' models, human-data fits and shipped
+    gaits, described and drawn; then the experiment of paper §V — both subjects × three
+    controllers in closed loop, Table I and Figs. 5–6 (``hzd_drake.experiment``)."""
     from hzd_drake import human_data as hd
     from hzd_drake.describe import describe
+    from hzd_drake.experiment import run_experiment, table_markdown
     from hzd_drake.figures import joint_rmse, plot_gait
     from hzd_drake.gait import load_shipped_gait
     from hzd_drake.render import render_standing
@@ -82,7 +124,7 @@ def cmd_experiment(args) -> None:
     from hzd_drake.atomic import write_text
     from hzd_drake.urdf import write_model
 
-    out = Path(args.out)
+    out = _output(args.out, "--out", directory=True)
     files, figures, subjects = [], [], []
     start = time.perf_counter()
     for number, subject in REFERENCE_SUBJECTS.items():
@@ -104,8 +146,15 @@ def cmd_experiment(args) -> None:
     write_text(summary, json.dumps(subjects, indent=2) + "\n")
     lines = [f"  {s['subject']['name']}: {s['total_mass_kg']:.2f} kg, lift {100 * s['dimensions_m']['shoe_lift_m']:.1f} cm"
              for s in subjects]
-    lines.append(f"wrote {len(files)} URDF files, {len(figures)} figures and {summary} under {out}/")
-    _print_result(args, {"files": files, "figures": figures, "subjects": str(summary)}, lines)
+    cycles = 1 if args.quick else args.cycles
+    print(f"[{time.perf_counter() - start:5.1f} s] experiment: {cycles} analysed step cycle(s) per run", flush=True)
+    experiment = run_experiment(out, cycles=cycles, progress=lambda line: print(line, flush=True))
+    tables = [str(p) for p in experiment.files if p.suffix in (".md", ".csv")]
+    figures += [str(p) for p in experiment.files if str(p) not in tables]
+    lines += table_markdown(experiment.cases).splitlines()
+    lines.append(f"wrote {len(files)} URDF files, {len(figures)} figures, {summary} and {', '.join(tables)} under {out}/")
+    _print_result(args, {"files": files, "figures": figures, "subjects": str(summary), "tables": tables,
+                         "table": experiment.rows()}, lines)
 
 
 def _data_set_number(subject: Subject) -> int:
@@ -119,36 +168,32 @@ def _data_set_number(subject: Subject) -> int:
 def cmd_optimize(args) -> None:
     """Six-domain HZD gait optimization from the human-data seed (paper §III)."""
     from hzd_drake import human_data as hd
-    from hzd_drake.collocation import GaitOptions, GaitProgram
+    from hzd_drake.collocation import GaitOptions
     from hzd_drake.gait import Gait
-    from hzd_drake.gait_optimization import guess_from_gait, solve
+    from hzd_drake.optimize import optimize
 
     subject = subject_from_args(args)
+    out = _output(args.out or f"{subject.name}_gait.json", "--out")
     data = hd.load_human_data(args.human_data) if args.human_data else hd.subject_data(_data_set_number(subject))
-    out = Path(args.out) if args.out else Path(f"{subject.name}_gait.json")
-    program = GaitProgram(subject, data, GaitOptions(intervals=args.intervals))
-    start = "the human-data seed"
-    guess = None
-    if args.warm_start:  # mesh refinement: a solved gait resampled onto this mesh
-        guess = guess_from_gait(program, Gait.load(args.warm_start, subject))
-        start = args.warm_start
-    print(f"{subject.name}: {program.prog.num_vars()} variables, {len(program.prog.GetAllConstraints())} "
-          f"constraint bindings; solving with {args.solver} from {start} ...", flush=True)
-    report = solve(program, args.solver, max_iterations=args.max_iterations, tolerance=args.tolerance,
-                   verbose=not args.quiet, initial_guess=guess)
-    gait = Gait.from_solution(program, report, human_data_path=args.human_data)
+    warm = Gait.load(args.warm_start, subject) if args.warm_start else None  # mesh refinement from a file
+    gait, stages = optimize(subject, data, GaitOptions(intervals=args.intervals), args.solver, warm_start=warm,
+                            human_data_path=args.human_data, progress=lambda line: print(line, flush=True),
+                            max_iterations=args.max_iterations, tolerance=args.tolerance, verbose=not args.quiet)
     gait.save(out)
+    report = stages[-1].report
     result = {
         "status": report.status,
         "success": report.success,
         "solver": report.solver,
-        "solve_time_s": report.solve_time_s,
+        "solve_time_s": gait.solve_time_s,
         "iterations": report.iterations,
+        "stages": [{"intervals": st.intervals, "status": st.report.status, "solve_time_s": st.report.solve_time_s,
+                    "iterations": st.report.iterations} for st in stages],
         "max_constraint_violation": gait.max_constraint_violation,
         "cost": report.cost,
         "out": str(out),
     }
-    lines = [f"{report.solver}: {report.status} (success={report.success}) in {report.solve_time_s:.1f} s, "
+    lines = [f"{report.solver}: {report.status} (success={report.success}) in {gait.solve_time_s:.1f} s, "
              f"cost {report.cost:.4g}, max constraint violation {gait.max_constraint_violation:.2e}",
              f"wrote {out}"]
     _print_result(args, result, lines)
@@ -171,6 +216,8 @@ def cmd_simulate(args) -> None:
     from hzd_drake.closed_loop import build_closed_loop, gait_state, simulate
 
     subject = subject_from_args(args)
+    if args.meshcat_html:
+        _output(args.meshcat_html, "--meshcat-html")
     gait = _gait_for(args, subject)
     meshcat = None
     if args.meshcat_html:
@@ -285,26 +332,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--human-data", help="gait CSV (default: the subject's shipped data set)")
     p.add_argument("--solver", choices=("ipopt", "snopt"), default="ipopt")
     p.add_argument("--out", help="gait file to write (default: SUBJECT_gait.json)")
-    p.add_argument("--intervals", type=int, default=2,
-                   help="Hermite-Simpson intervals per domain (default 2, the shipped gaits' mesh)")
+    p.add_argument("--intervals", type=_positive_int, default=8,
+                   help="Hermite-Simpson intervals per domain (default 8, the shipped gaits' mesh; "
+                        "solved through 2, 4, ... from the seed)")
     p.add_argument("--warm-start", help="start from this gait file (e.g. a coarser mesh's solution)")
-    p.add_argument("--max-iterations", type=int, default=3000)
-    p.add_argument("--tolerance", type=float, default=1e-6)
+    p.add_argument("--max-iterations", type=_positive_int, default=3000)
+    p.add_argument("--tolerance", type=_positive_float, default=1e-6)
     p.add_argument("--quiet", action="store_true", help="no solver progress output")
     command("stability", cmd_stability, "periodic-orbit certificate of a gait").add_argument(
         "--gait", help="gait file (default: the shipped gait of --subject)")
     p = command("simulate", cmd_simulate, "closed-loop walking of one subject and controller")
     p.add_argument("--controller", choices=("sensor", "no-sensor", "pd"), default="sensor")
-    p.add_argument("--steps", type=int, default=8, help="step cycles to walk")
+    p.add_argument("--steps", type=_positive_int, default=8, help="step cycles to walk")
     p.add_argument("--gait", help="gait file (default: the shipped gait of --subject)")
     p.add_argument("--hardware-stub", action="store_true", help="run the controller over LCM")
     p.add_argument("--meshcat-html", help="write a Meshcat animation of the walk to this HTML file")
     p = command("bench", cmd_bench, "benchmarks: gait solves, controller ticks, realtime factor", subject=False)
     p.add_argument("--skip-trajopt", action="store_true", help="skip the four cold gait solves")
-    p.add_argument("--duration", type=float, default=1.0, help="simulated seconds per closed-loop run")
-    command("experiment", cmd_experiment, "the main job on the shipped defaults", subject=False).add_argument(
-        "--out", default="results", help="output folder (default: results)"
-    )
+    p.add_argument("--duration", type=_positive_float, default=1.0, help="simulated seconds per closed-loop run")
+    p = command("experiment", cmd_experiment, "the main job: both subjects x three controllers, Table I and figures",
+                subject=False)
+    p.add_argument("--out", default="results", help="output folder (default: results)")
+    p.add_argument("--cycles", type=_positive_int, default=8, help="analysed step cycles per run (default 8, the paper's)")
+    p.add_argument("--quick", action="store_true", help="1 analysed step cycle per run (a smoke test)")
     return parser
 
 
@@ -312,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         args.func(args)
-    except (CliError, SubjectError, ValueError, FileNotFoundError) as error:
+    except (CliError, SubjectError, ValueError, OSError) as error:
         print(f"hzd-drake {args.command}: error: {error}", file=sys.stderr)
         return 2
     return 0

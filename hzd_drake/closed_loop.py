@@ -50,6 +50,7 @@ from hzd_drake.render import standing_positions
 from hzd_drake.station import make_station
 
 TRANSLATION = ("q_x", "q_z")
+PROSTHESIS_JOINTS = ("theta_pk", "theta_pa")
 
 
 @dataclass(frozen=True)
@@ -135,6 +136,7 @@ LOGGED = {
     "prosthesis_domain": ("prosthesis_io", ports.DOMAIN),
     "prosthesis_domain_time": ("prosthesis_io", DOMAIN_TIME),
     "contact_forces": ("station", "contact_forces"),
+    "load_cell": ("prosthesis_io", ports.LOAD_CELL),
     "qp_status": ("prosthesis", "qp_status"),
     "human_status": ("human", "human_status"),
 }
@@ -159,14 +161,15 @@ class ClosedLoop:
 def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v_hip: float | None = 0.0,
                       human_config: HumanControllerConfig | None = None, station_config=None,
                       prosthesis_config=None, meshcat=None, limp_human: bool = False,
-                      hardware_stub: bool = False) -> ClosedLoop:
+                      hardware_stub: bool = False, start_domain: str = "rhs") -> ClosedLoop:
     """Station + prosthesis controller (``controller`` mode) + human controller (module docstring).
     ``limp_human`` feeds zero human torque to the plant (the controller still runs and is logged):
     a walker that must fall, for checking the fall detector. ``hardware_stub`` puts the AMPRO3
     hardware station between the controller and the simulated station, which then runs as the
-    device emulator behind in-process LCM (``hardware``): the controller sees only LCM."""
+    device emulator behind in-process LCM (``hardware``): the controller sees only LCM.
+    ``start_domain`` seeds both domain trackers (the domain of the initial state)."""
     builder = DiagramBuilder()
-    station = make_station(subject, station_config, initial_domain="rhs", meshcat=meshcat)
+    station = make_station(subject, station_config, initial_domain=start_domain, meshcat=meshcat)
     if hardware_stub:
         lcm = DrakeLcm("memq://")
         s = builder.AddNamedSystem("device", make_device_emulator(station, lcm))
@@ -280,25 +283,43 @@ def simulate(loop: ClosedLoop, duration: float, *, initial_state=None, criteria:
     )
 
 
-def prosthesis_rmse(loop: ClosedLoop, logs: dict) -> tuple[float, float]:
-    """RMSE of θ_pk and θ_pa against the desired y^d of the domain the *prosthesis* believes
-    in (its tracker, with its entry time for the time-based τ), over every logged sample where
-    the joint is an output (θ_pa is not one in rts, §III). NaN when there are no such samples."""
+def prosthesis_rmse(loop: ClosedLoop, logs: dict, window: tuple[float, float] = (-np.inf, np.inf)) -> tuple[float, float]:
+    """RMSE (rad) of θ_pk and θ_pa against their desired y^d (:func:`prosthesis_errors`) over the
+    logged samples with ``window[0] ≤ t < window[1]`` (default: the whole run) — the metric of
+    paper Table I."""
+    t, error, _ = prosthesis_errors(loop, logs)
+    knee, ankle = windowed_rmse(t, error, window)
+    return knee, ankle
+
+
+def prosthesis_errors(loop: ClosedLoop, logs: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t (n,), y (2, n), ẏ (2, n)): θ_pk, θ_pa minus their desired y^d, and the rates, at every
+    logged sample, in the domain the *prosthesis* believes in (its tracker, with its entry time
+    for the time-based τ); NaN where the joint is not an output (θ_pa in rts, §III) or the
+    domain is unknown."""
     model = loop.model
     outputs = [controller_outputs(model, loop.prosthesis_gait, d) for d in ports.DOMAIN_NAMES]
     t, x = logs["state"]
     domain = logs["prosthesis_domain"][1][0]
     entry = logs["prosthesis_domain_time"][1][0]
-    errors = {"theta_pk": [], "theta_pa": []}
+    error, rate = np.full((2, t.size), np.nan), np.full((2, t.size), np.nan)
     nq = model.num_positions
     for k in range(t.size):
         d = int(domain[k])
         if not 0 <= d < len(outputs):
             continue
         out = outputs[d]
-        y2 = out.evaluate(x[:nq, k], x[nq:, k], t[k] - entry[k]).y2
-        for name in errors:
+        state = out.evaluate(x[:nq, k], x[nq:, k], t[k] - entry[k])
+        for i, name in enumerate(PROSTHESIS_JOINTS):
             if name in out.names[1]:
-                errors[name].append(y2[out.names[1].index(name)])
-    rms = [float(np.sqrt(np.mean(np.square(e)))) if e else float("nan") for e in errors.values()]
-    return rms[0], rms[1]
+                row = out.names[1].index(name)
+                error[i, k], rate[i, k] = state.y2[row], state.y2_dot[row]
+    return t, error, rate
+
+
+def windowed_rmse(t: np.ndarray, error: np.ndarray, window: tuple[float, float]) -> tuple[float, ...]:
+    """Per row of ``error`` (one column per time in ``t``): the RMS of its finite values with
+    ``window[0] ≤ t < window[1]``; NaN when there are none."""
+    inside = (t >= window[0]) & (t < window[1])
+    rows = [e[inside][np.isfinite(e[inside])] for e in np.atleast_2d(error)]
+    return tuple(float(np.sqrt(np.mean(np.square(e)))) if e.size else float("nan") for e in rows)

@@ -13,7 +13,7 @@ gait that the exact hybrid model reproduces closely — which matters because th
 Constraints, and why this set is square per node (so the NLP has no redundant rows):
 dynamics (11) and Hermite–Simpson defects (22) at every node; the holonomic constraint of the
 domain at acceleration level (J_h q̈ + J̇_h q̇ = 0) at every node; the relative-degree-2 outputs
-at acceleration level (ÿ₂ = 0) and the velocity output's rate (ẏ₁ = 0) at every node — the
+through their stabilized dynamics (ÿ₂ + 2ẏ₂/ε + y₂/ε² = 0, ẏ₁ + y₁/ε = 0) at every node — the
 partial hybrid zero dynamics; position and velocity levels (y = 0, ẏ = 0; contact heights, J_h q̇
 = 0) are imposed where they are created: at a domain's first node, by the guard and by the
 impact map. The post-impact state of v being the first node of v⁺, on which y = ẏ = 0 holds,
@@ -68,6 +68,9 @@ class GaitOptions:
     min_phase_span: float = 0.03  # … and at least this (rad or m), where the data's is not positive
     alpha_weight: float = 0.01  # on Σ((α − α^H)/σ_θ)²: the nodes leave some α directions free
     strike_clearance_m: float = 0.0  # > 0: the other point of a striking sole that far up
+    output_epsilon: float = 0.05  # s: output dynamics held at the nodes (``_add_outputs``)
+    swing_clearance_m: float = 0.02  # mid-swing height of the swinging sole (``_add_clearance``)
+    toe_strike_speed_mps: float = 0.05  # least downward toe speed at a toe strike (``_add_guard``)
 
     @property
     def nodes(self) -> int:
@@ -280,12 +283,15 @@ class GaitProgram:
         return names, self.angles.rows(names), [JOINTS.index(n) for n in names]
 
     def _add_outputs(self, dv: DomainVariables, first: bool) -> None:
-        """The outputs on the zero dynamics: y₂ = 0 at every node after the first, where ÿ₂ = 0
-        holds instead, with y = ẏ = 0 for the outputs the domain brings (all after an impact;
-        after an identity reset only those the previous domain did not already hold on the same
-        Bézier); ẏ₁ = 0 at every node. Position level at the nodes rather than ÿ₂ = 0 everywhere:
-        y is nonlinear in q through τ(q), and held only at acceleration level it drifts between
-        the nodes by as much as 0.1 rad on these meshes; the row count per node is the same."""
+        """The outputs on the zero dynamics, as FROST holds them: the stabilized output dynamics
+        ÿ₂ + (2/ε) ẏ₂ + y₂/ε² = 0 and ẏ₁ + y₁/ε = 0 at every node, with y = ẏ = 0 at the first
+        node for the outputs the domain brings (all after an impact; after an identity reset
+        only those the previous domain did not already hold on the same Bézier). ε is the
+        output-zeroing controller's (``output_epsilon``), so the nodes are a Hermite–Simpson
+        discretization of the very closed loop the stability certificate simulates. Why not
+        ÿ₂ = 0 alone: undamped, y drifted between nodes by 0.1 rad on these meshes; why not
+        y₂ = 0 at the nodes: the rows are square too, but ẏ₂ is then left to the mesh and reached
+        8 rad/s at the nodes, so the gait was not on the zero dynamics it claimed."""
         n, degree = self.model.num_positions, self.options.degree
         names, S, rows = self._output_rows(dv)
         alpha = self.alpha[dv.segment][rows]
@@ -296,13 +302,14 @@ class GaitProgram:
             q, v, a = Z[:n], Z[n : 2 * n], Z[2 * n : 3 * n]
             return q, v, a, Z[3 * n : 3 * n + na].reshape(n2, degree + 1, -1), Z[3 * n + na :]
 
+        kp, kd = self.options.output_epsilon**-2, 2.0 / self.options.output_epsilon
         for k in range(self.options.nodes):
             def held(Z, k=k):
                 q, v, a, al, par = unpack(Z)
                 s, sd, sdd = self.phase_terms(dv, k, q, v, a, par)
-                if k:
-                    return S @ q - bernstein(al, s)
-                return S @ a - bernstein(al, s, 2) * sd**2 - bernstein(al, s, 1) * sdd
+                y, yd = S @ q - bernstein(al, s), S @ v - bernstein(al, s, 1) * sd
+                ydd = S @ a - bernstein(al, s, 2) * sd**2 - bernstein(al, s, 1) * sdd
+                return ydd + kd * yd + kp * y
 
             variables = np.concatenate([dv.q[k], dv.v[k], dv.a[k], alpha.ravel(), params])
             self.prog.AddConstraint(complex_step(held), np.zeros(n2), np.zeros(n2), variables,
@@ -322,8 +329,10 @@ class GaitProgram:
         if dv.v_hip.size:
             h = hip_velocity_coefficients(self.angles.lengths) @ self.angles.rows(PROSTHESIS_ANGLES)
             self.prog.AddLinearEqualityConstraint(np.append(h, -1.0)[None, :], [0.0], np.append(dv.v[0], dv.v_hip))
+            k1 = 1.0 / self.options.output_epsilon
             for k in range(self.options.nodes):
-                self.prog.AddLinearEqualityConstraint(h[None, :], [0.0], dv.a[k])
+                self.prog.AddLinearEqualityConstraint(np.concatenate([h, k1 * h, [-k1]])[None, :], [0.0],
+                                                      np.concatenate([dv.a[k], dv.v[k], dv.v_hip]))
 
     def human_phase_span(self, segment: str) -> float:
         """δᶠ − δ⁰ of the human data over the segment, torso upright (θ̄_By = θ_rh): the scale
@@ -385,11 +394,34 @@ class GaitProgram:
             self._add_cone(dv.lam[k, : len(rows)], rows)
 
     def _add_clearance(self, dv: DomainVariables) -> None:
-        """Every point not in contact stays above the ground."""
+        """Every point not in contact stays above the ground, and the points of a swinging sole
+        (no contact in this domain or, for a swing's second domain, the previous one) above the
+        envelope c·sin(πs), s ∈ [0, 1] the node's place in the swing's two domains (rts+rhl,
+        lts+lhl; by node, not time) and c = ``swing_clearance_m``. Why: with zero clearance the
+        optimum scuffs the toe along the ground mid-swing; the exact hybrid model has no guard
+        there and does not notice, but a contact simulation trips on it (as a person would)."""
         free = [p for p in CONTACT_POINTS if p not in dv.contacts]
+        floor = np.zeros((self.options.nodes, len(free)))
+        swing = self._swing_half(dv)
+        if swing is not None:
+            s = (swing + dv.node_fraction) / 2.0
+            sole = self.model.plant.GetFrameByName
+            swinging = [all(sole(c).body() != sole(p).body() for c in dv.contacts) for p in free]
+            floor[:, swinging] = self.options.swing_clearance_m * np.sin(np.pi * s)[:, None]
         f = self.functions.heights(free)
         for k in range(self.options.nodes):
-            self.prog.AddConstraint(f, np.zeros(len(free)), np.full(len(free), np.inf), dv.q[k])
+            self.prog.AddConstraint(f, floor[k], np.full(len(free), np.inf), dv.q[k])
+
+    def _swing_half(self, dv: DomainVariables) -> int | None:
+        """0 or 1: which of its swing's two domains ``dv`` is (the first has a sole that the
+        previous domain had on the ground); None if no sole swings."""
+        soles = {self.model.plant.GetFrameByName(p).body().name() for p in CONTACT_POINTS}
+        on = {self.model.plant.GetFrameByName(p).body().name() for p in dv.contacts}
+        if soles <= on:
+            return None
+        before = {self.model.plant.GetFrameByName(p).body().name()
+                  for p in self.system.domain(self._previous(dv.name)).contacts}
+        return 0 if (soles - on) & before else 1
 
     def _add_guard(self, dv: DomainVariables) -> None:
         """The domain ends on its guard: the striking point's height or the lifting contact's
@@ -398,6 +430,13 @@ class GaitProgram:
         last = self.options.nodes - 1
         if guard.kind == "height":
             self.prog.AddConstraint(self.functions.heights([guard.point]), [0.0], [0.0], dv.q[last])
+            body = self.model.plant.GetFrameByName
+            if any(body(c).body() == body(guard.point).body() for c in dv.contacts):
+                # A toe strike ends a heel rocker: the sole must not land tangentially (the
+                # optimum does, and then a millimetre decides whether the strike happens at all).
+                self.prog.AddConstraint(self.functions.vertical_velocity(guard.point), [-np.inf],
+                                        [-self.options.toe_strike_speed_mps],
+                                        np.concatenate([dv.q[last], dv.v[last]]))
             # A margin: the strike must come from the guard's point, not graze in with the sole
             # flat (the exact model would see the other point touch first).
             sole = self.model.plant.GetFrameByName(guard.point).body().name()

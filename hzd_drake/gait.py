@@ -11,7 +11,8 @@ File format ``hzd-drake-gait``, version 1 (JSON; arrays are nested lists, row = 
     format            "hzd-drake-gait"
     version           1
     subject           {name, height_m [m], mass_kg [kg], sex, anthropometry}
-    model_sha256      sha256 (hex) of the full-model URDF text, ``Model(subject).urdf_text``
+    model_sha256      sha256 (hex) of the full model's dynamics: ``Model(subject).urdf_text``
+                      without visual and collision geometry (``urdf.dynamics_text``)
     human_data        {kind: "shipped", name, sha256} — ``human_data.shipped_data(name)`` — or
                       {kind: "file", name, path (absolute), sha256}; sha256 of the file's bytes
     options           the ``collocation.GaitOptions`` fields (angle_sigma_rad [rad],
@@ -49,6 +50,7 @@ import hashlib
 import json
 import math
 import os
+import re
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -64,6 +66,7 @@ from hzd_drake.model import COORDINATES, Model
 from hzd_drake.outputs import output_names
 from hzd_drake.phase import TIME_PHASE_DOMAINS
 from hzd_drake.subject import Subject, SubjectError, reference_subject
+from hzd_drake.urdf import dynamics_text
 
 FORMAT = "hzd-drake-gait"
 VERSION = 1
@@ -71,6 +74,7 @@ UNITS = {
     "length": "m", "angle": "rad", "time": "s", "velocity": "m/s, rad/s", "acceleration": "m/s^2, rad/s^2",
     "torque": "N*m", "force": "N", "impulse": "N*s", "v_hip": "m/s",
 }
+ANGLE_COORDINATES = ("q_pitch", *hd.JOINTS)
 
 
 class GaitFileError(ValueError):
@@ -79,6 +83,11 @@ class GaitFileError(ValueError):
 
 def _sha256(data: bytes | str) -> str:
     return hashlib.sha256(data.encode() if isinstance(data, str) else data).hexdigest()
+
+
+def model_sha256(model: Model) -> str:
+    """The hash a gait records of its model: the URDF's dynamics, not its contact geometry."""
+    return _sha256(dynamics_text(model.urdf_text))
 
 
 def _describe(subject: Subject) -> str:
@@ -280,7 +289,7 @@ class Gait:
                                                       value, start)
             start += domains[dv.name].duration
         gait = cls(
-            subject=program.subject, model_sha256=_sha256(model.urdf_text),
+            subject=program.subject, model_sha256=model_sha256(model),
             human_data=HumanDataSource.of(program.data, human_data_path), options=program.options,
             solver=report.solver, status=report.status, success=bool(report.success),
             iterations=None if report.iterations is None else int(report.iterations),
@@ -348,9 +357,9 @@ class Gait:
         """The gait optimization this gait came from, rebuilt from the stored subject, human data
         and options; refuses when the model or the data have changed since."""
         program = GaitProgram(self.subject, self.human_data.load(), self.options)
-        if _sha256(program.model.urdf_text) != self.model_sha256:
+        if model_sha256(program.model) != self.model_sha256:
             raise GaitFileError(f"the model of subject {_describe(self.subject)} has changed since the gait was "
-                                f"optimized (model sha256 {_sha256(program.model.urdf_text)[:12]}…, "
+                                f"optimized (model sha256 {model_sha256(program.model)[:12]}…, "
                                 f"the gait's {self.model_sha256[:12]}…)")
         return program
 
@@ -367,7 +376,7 @@ class Gait:
     @classmethod
     def load(cls, path: str | os.PathLike, subject: Subject | None = None) -> Gait:
         """Read and validate a gait file; with ``subject``, refuse a gait made for another subject
-        or another model of it (model hash against ``Model(subject).urdf_text``)."""
+        or another model of it (``model_sha256``)."""
         path = Path(path)
         try:
             text = path.read_text()
@@ -413,7 +422,7 @@ def _domain_from_variables(program: GaitProgram, dv, nxt, value, start: float) -
 
 def _check_subject(gait: Gait, subject: Subject, path: Path) -> None:
     """Refuse a gait for another subject, or for an older model of the same subject."""
-    expected = _sha256(Model(subject).urdf_text)
+    expected = model_sha256(Model(subject))
     if expected == gait.model_sha256:
         return
     if subject == gait.subject:
@@ -500,6 +509,12 @@ class _Fields:
             self.fail(f"{self.at(key)!r} is not finite ({value})")
         return float(value)
 
+    def sha256(self, key: str) -> str:
+        value = self.string(key)
+        if not re.fullmatch("[0-9a-f]{64}", value):
+            self.fail(f"{self.at(key)!r} must be a sha256 digest (64 lower-case hex digits), got {value!r}")
+        return value
+
     def boolean(self, key: str) -> bool:
         value = self.raw(key)
         if not isinstance(value, bool):
@@ -547,6 +562,10 @@ def _from_document(doc: _Fields) -> Gait:
     options = _options(doc.object("options"))
     solver = doc.object("solver")
     iterations = solver.number("iterations", optional=True)
+    if iterations is not None and not (iterations >= 0 and iterations == int(iterations)):
+        doc.fail(f"'solver.iterations' must be a non-negative integer or null, got {iterations}")
+    if doc.number("max_constraint_violation") < 0:
+        doc.fail(f"'max_constraint_violation' must be ≥ 0, got {doc.number('max_constraint_violation')}")
     coordinates, actuators = doc.strings("coordinates"), doc.strings("actuators")
     if sorted(coordinates) != sorted(c.paper for c in COORDINATES):
         doc.fail(f"coordinates {list(coordinates)} are not the model's {[c.paper for c in COORDINATES]}")
@@ -558,16 +577,27 @@ def _from_document(doc: _Fields) -> Gait:
     for name in cycle:
         domains[name] = _domain(domains_doc.object(name), name, options.nodes, len(coordinates), len(actuators))
     _check_times(doc, domains)
+    segment_alpha = {name: alpha.array(name, (len(hd.JOINTS), options.degree + 1)) for name in hd.SEGMENTS}
+    angles = [coordinates.index(c) for c in ANGLE_COORDINATES]
+    _check_radians(doc, {f"alpha.{name}": a for name, a in segment_alpha.items()}
+                   | {f"domains.{d.name}.q": d.q[:, angles] for d in domains.values()})
     return Gait(
-        subject=_subject(doc.object("subject")), model_sha256=doc.string("model_sha256"),
+        subject=_subject(doc.object("subject")), model_sha256=doc.sha256("model_sha256"),
         human_data=_human_data(doc.object("human_data")), options=options,
         solver=solver.string("name"), status=solver.string("status"), success=solver.boolean("success"),
         iterations=None if iterations is None else int(iterations), solve_time_s=solver.number("solve_time_s"),
         cost=solver.number("cost"), max_constraint_violation=doc.number("max_constraint_violation"),
-        coordinates=coordinates, actuators=actuators,
-        segment_alpha={name: alpha.array(name, (len(hd.JOINTS), options.degree + 1)) for name in hd.SEGMENTS},
-        domains=domains,
+        coordinates=coordinates, actuators=actuators, segment_alpha=segment_alpha, domains=domains,
     )
+
+
+def _check_radians(doc: _Fields, arrays: dict[str, np.ndarray]) -> None:
+    """Joint angles of a walking gait stay well inside ±π; beyond that they are not radians."""
+    for key, values in arrays.items():
+        peak = float(np.max(np.abs(values)))
+        if peak > math.pi:
+            doc.fail(f"{key!r} has an angle of magnitude {peak:.4g}, more than π: angles must be in radians "
+                     "(degrees?)")
 
 
 def _subject(doc: _Fields) -> Subject:
@@ -585,7 +615,7 @@ def _human_data(doc: _Fields) -> HumanDataSource:
     path = doc.string("path") if kind == "file" else None
     if kind == "shipped" and doc.string("name") not in hd.SHIPPED_FILES:
         doc.fail(f"'human_data.name' {doc.string('name')!r} is not a shipped data set {sorted(hd.SHIPPED_FILES)}")
-    return HumanDataSource(kind, doc.string("name"), doc.string("sha256"), path)
+    return HumanDataSource(kind, doc.string("name"), doc.sha256("sha256"), path)
 
 
 def _options(doc: _Fields) -> GaitOptions:
@@ -597,10 +627,17 @@ def _options(doc: _Fields) -> GaitOptions:
         if not isinstance(doc.raw(integer), int) or isinstance(doc.raw(integer), bool) or doc.raw(integer) < 1:
             doc.fail(f"'options.{integer}' must be a positive integer, got {doc.raw(integer)!r}")
     bounds = doc.array("duration_bounds", (2,))
+    if not 0 < bounds[0] < bounds[1]:
+        doc.fail(f"'options.duration_bounds' must be increasing and > 0, got {bounds.tolist()}")
     special = {"intervals": doc.raw("intervals"), "degree": doc.raw("degree"),
                "stride_time_s": doc.number("stride_time_s", optional=True),
                "duration_bounds": (float(bounds[0]), float(bounds[1]))}
     numbers = {name: doc.number(name) for name in names if name not in special}
+    for name, value in numbers.items():
+        if value < 0:
+            doc.fail(f"'options.{name}' must be ≥ 0, got {value}")
+    if special["stride_time_s"] is not None and special["stride_time_s"] <= 0:
+        doc.fail(f"'options.stride_time_s' must be > 0 or null, got {special['stride_time_s']}")
     return GaitOptions(**special, **numbers)
 
 
@@ -621,14 +658,24 @@ def _domain(doc: _Fields, name: str, nodes: int, n: int, nu: int) -> DomainTraje
     if (v_hip is None) == bool(output_names(name)[0]):
         doc.fail(f"'{doc.where}.v_hip_mps' must be {'a number' if output_names(name)[0] else 'null'}")
     rows = doc.rows("lambda_rows")
+    walk = six_domain_walk()
+    contacts, edge = doc.strings("contacts"), walk.outgoing(name)
+    if contacts != walk.domain(name).contacts:
+        doc.fail(f"'{doc.where}.contacts' is {list(contacts)}, the six-domain walk's {name} has "
+                 f"{list(walk.domain(name).contacts)}")
     impulse = doc.raw("exit_impulse")
+    if (impulse is None) != (edge.reset == "identity"):
+        doc.fail(f"'{doc.where}.exit_impulse' must be {'null' if edge.reset == 'identity' else 'an object'}: "
+                 f"the reset {name} -> {edge.target} is {edge.reset!r}")
     into, impulse_rows, impulse_value = None, (), None
     if impulse is not None:
         impulse = doc.object("exit_impulse")
         into, impulse_rows = impulse.string("into"), impulse.rows("rows")
+        if into != edge.target:
+            doc.fail(f"'{doc.where}.exit_impulse.into' is {into!r}, the walk goes from {name} to {edge.target!r}")
         impulse_value = impulse.array("value_ns", (len(impulse_rows),))
     return DomainTrajectory(
-        name=name, segment=segment.name, contacts=doc.strings("contacts"), lambda_rows=rows, duration=duration,
+        name=name, segment=segment.name, contacts=contacts, lambda_rows=rows, duration=duration,
         start=doc.number("start_s"), phase_range=phase_range, tau_range=tau_range, v_hip=v_hip,
         t=doc.array("t_s", (nodes,)), q=doc.array("q", (nodes, n)), v=doc.array("v", (nodes, n)),
         a=doc.array("a", (nodes, n)), u=doc.array("u_nm", (nodes, nu)), lam=doc.array("lambda_n", (nodes, len(rows))),

@@ -8,6 +8,8 @@ inputs and contact forces by least squares on eq. (1).
 
 from __future__ import annotations
 
+import re
+import tempfile
 import time
 from dataclasses import dataclass
 
@@ -201,7 +203,10 @@ def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 
         raise RuntimeError(f"{solver} is not available in this Drake build")
     options = SolverOptions()
     sid = engine.solver_id()
+    log = tempfile.NamedTemporaryFile("r", suffix=".ipopt.log")  # the iteration count (details lack it)
     if solver == "ipopt":
+        options.SetOption(sid, "output_file", log.name)
+        options.SetOption(sid, "file_print_level", 3)
         options.SetOption(sid, "tol", optimality_tolerance)
         options.SetOption(sid, "constr_viol_tol", 0.1 * tolerance)
         options.SetOption(sid, "max_iter", max_iterations)
@@ -221,13 +226,18 @@ def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 
     result = engine.Solve(program.prog, program.prog.GetInitialGuess(program.prog.decision_variables()), options)
     elapsed = time.perf_counter() - start
     details = result.get_solver_details()
-    if solver == "ipopt":
-        status, iterations = str(details.ConvertStatusToString()), None
-    else:
-        status, iterations = f"info {details.info}", None
+    status = str(details.ConvertStatusToString()) if solver == "ipopt" else f"info {details.info}"
+    iterations = _ipopt_iterations(log.read()) if solver == "ipopt" else None  # SNOPT flushes its file late
+    log.close()
     x = result.GetSolution()
     return SolveReport(solver, result.is_success(), status, iterations, elapsed, result.get_optimal_cost(),
                        max_violation(program, x), x)
+
+
+def _ipopt_iterations(text: str) -> int | None:
+    """IPOPT's iteration count from the summary line of its output file."""
+    found = re.findall(r"Number of Iterations\.*:\s*(\d+)", text)
+    return int(found[-1]) if found else None
 
 
 def guess_from_gait(program: GaitProgram, gait) -> np.ndarray:

@@ -101,7 +101,7 @@ def load_human_data(path: str | os.PathLike) -> HumanData:
     path = Path(path)
     try:
         text = path.read_text()
-    except OSError as error:
+    except (OSError, UnicodeDecodeError) as error:
         raise HumanDataError(f"cannot read human-data file {path}: {error}") from error
     return parse_human_data(text, name=path.stem)
 
@@ -145,8 +145,14 @@ def _read_columns(text: str, name: str) -> dict[str, np.ndarray]:
     rows = list(csv.reader(io.StringIO("\n".join(lines))))
     header = [h.strip() for h in rows[0]]
     missing = [c for c in (PERCENT_COLUMN, *IPSI_COLUMNS) if c not in header]
+    if missing and all(_is_number(h) for h in header):
+        raise HumanDataError(f"{name}: the first line that is not a '#' comment must be the column header "
+                             f"({', '.join((PERCENT_COLUMN, *IPSI_COLUMNS))}), got numbers {rows[0]}")
     if missing:
         raise HumanDataError(f"{name}: missing required column(s) {missing}")
+    duplicated = sorted({c for c in header if header.count(c) > 1} & {PERCENT_COLUMN, *IPSI_COLUMNS, *CONTRA_COLUMNS})
+    if duplicated:
+        raise HumanDataError(f"{name}: column(s) {duplicated} appear more than once in the header")
     present_contra = [c for c in CONTRA_COLUMNS if c in header]
     if present_contra and len(present_contra) != len(CONTRA_COLUMNS):
         absent = [c for c in CONTRA_COLUMNS if c not in header]
@@ -163,11 +169,20 @@ def _read_columns(text: str, name: str) -> dict[str, np.ndarray]:
     return {c: _parse_column(data, header.index(c), c, name) for c in wanted}
 
 
-def _parse_column(rows: list[list[str]], index: int, column: str, name: str) -> np.ndarray:
+def _is_number(text: str) -> bool:
     try:
-        values = np.array([float(row[index]) for row in rows])
-    except ValueError as error:
-        raise HumanDataError(f"{name}: column {column!r} has a non-numeric value ({error})") from None
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _parse_column(rows: list[list[str]], index: int, column: str, name: str) -> np.ndarray:
+    for number, row in enumerate(rows, start=1):
+        if not _is_number(row[index]):
+            raise HumanDataError(f"{name}: column {column!r} has a non-numeric value {row[index]!r} "
+                                 f"at data row {number}")
+    values = np.array([float(row[index]) for row in rows])
     bad = np.flatnonzero(~np.isfinite(values))
     if bad.size:
         raise HumanDataError(

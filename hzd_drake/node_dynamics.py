@@ -6,17 +6,27 @@ its arguments with respect to all bound variables. Each function here computes i
 Jacobian with respect to its own arguments — the expensive q, q̇ part with Drake's AutoDiff
 plant, the rest in closed form — and chains them onto the incoming derivatives (a pattern
 measured faster than AutoDiff through every argument, notes/drake-1.51.md §5).
+
+Cost model (measured, Drake 1.51): a double plant call takes a few µs, an AutoDiff one
+100–300 µs whatever the number of partials (it is allocation-bound). IPOPT asks for constraint
+values (floats) and Jacobians (AutoDiff) in separate passes, so the value path stays in double,
+and each node makes one AutoDiff pass over (q, q̇) that its dynamics and holonomic constraints
+share (``_node``).
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict
+from typing import NamedTuple
+
 import numpy as np
 from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, InitializeAutoDiff
-from pydrake.multibody.math import SpatialForce_
 from pydrake.multibody.tree import JacobianWrtVariable, MultibodyForces_
 
 from hzd_drake.domain_dynamics import constraint_rows
 from hzd_drake.model import Model
+
+NODE_CACHE_SIZE = 256  # node passes kept: a domain's dynamics bindings all run before its holonomic ones
 
 
 def autodiff_wrap(function):
@@ -37,15 +47,29 @@ def complex_step(function, step: float = 1e-30):
     numbers, into a Drake constraint callable with exact derivatives by the complex step:
     all n directions are evaluated in one batched call (cheap for small algebraic functions —
     the outputs, defects and costs of the collocation)."""
+    directions = {}
 
     def evaluate(z):
         if z.dtype == object:
             x = ExtractValue(z).ravel()
-            values = function(x[:, None] + 1j * step * np.eye(x.size))
+            if x.size not in directions:
+                directions[x.size] = 1j * step * np.eye(x.size)
+            values = function(x[:, None] + directions[x.size])
             return InitializeAutoDiff(values.real[:, 0], (values.imag / step) @ ExtractGradient(z)).ravel()
         return np.real(function(np.asarray(z, float)[:, None])[:, 0])
 
     return evaluate
+
+
+class Node(NamedTuple):
+    """One node's AutoDiff pass, as values and Jacobians with respect to (q, q̇)."""
+
+    tau: np.ndarray  # D a + H (force elements applied, no inputs or contact forces)
+    dtau: np.ndarray  # (n, 2n)
+    J: np.ndarray  # J_h (m, n)
+    dJ: np.ndarray  # ∂J_h/∂(q, q̇) (m, n, 2n)
+    acc: np.ndarray  # J_h a + J̇_h q̇ (m,)
+    dacc: np.ndarray  # its derivative at fixed a (m, 2n)
 
 
 class NodeFunctions:
@@ -54,56 +78,96 @@ class NodeFunctions:
     def __init__(self, model: Model):
         self.model = model
         self.plant = model.plant
+        self.context = self.plant.CreateDefaultContext()
         self.plant_ad = model.plant.ToAutoDiffXd()
         self.context_ad = self.plant_ad.CreateDefaultContext()
+        self.forces = MultibodyForces_[float](self.plant)
+        self.forces_ad = MultibodyForces_[AutoDiffXd](self.plant_ad)
+        self.no_forces_ad = MultibodyForces_[AutoDiffXd](self.plant_ad)  # stays zero
         self.n = self.plant.num_velocities()
         self.B = model.actuation_matrix()
-        self._frames = {}
+        self.world = self.plant.world_frame()
+        self.world_ad = self.plant_ad.world_frame()
+        self._layouts = {}
+        self._nodes = OrderedDict()
 
     def rows(self, contacts) -> list[tuple[str, str]]:
         return constraint_rows(self.model, contacts)
 
-    def _frame(self, name, ad: bool):
-        key = (name, ad)
-        if key not in self._frames:
-            self._frames[key] = (self.plant_ad if ad else self.plant).GetFrameByName(name)
-        return self._frames[key]
+    # -- state and point kinematics ----------------------------------------------------------------
+    def _set(self, q, v):
+        self.plant.SetPositionsAndVelocities(self.context, np.concatenate([q, v]))
+        return self.context
 
-    def _set_ad(self, q, v, nq_partials: int):
-        """Set the AutoDiff context with partials with respect to (q) or (q, v)."""
-        x = InitializeAutoDiff(np.concatenate([q, v]) if nq_partials > self.n else q).ravel()
-        if nq_partials > self.n:
-            self.plant_ad.SetPositionsAndVelocities(self.context_ad, x)
-        else:
-            self.plant_ad.SetPositions(self.context_ad, x)
-            self.plant_ad.SetVelocities(self.context_ad, np.array([AutoDiffXd(vi) for vi in v]))
+    def _set_ad(self, q, v):
+        """The AutoDiff context at (q, v) with partials with respect to (q, v)."""
+        self.plant_ad.SetPositionsAndVelocities(self.context_ad, InitializeAutoDiff(np.concatenate([q, v])).ravel())
         return self.context_ad
 
-    def _points_by_body(self, contacts, plant):
-        """[(body frame, p_BQ (3×N), names)] grouping the contact points body by body."""
-        key = (tuple(contacts), plant is self.plant_ad)
-        if key not in self._frames:
+    def _layout(self, rows, ad: bool):
+        """The rows' points grouped by body, [(body frame, p_BQ (3×k))], and the index of each
+        (point, axis) row in the per-point (x, y, z) stack of those groups."""
+        key = (tuple(rows), ad)
+        if key not in self._layouts:
+            plant = self.plant_ad if ad else self.plant
             groups: dict[str, tuple] = {}
-            for name in contacts:
-                frame = plant.GetFrameByName(name)
+            for point in dict.fromkeys(p for p, _ in rows):
+                frame = plant.GetFrameByName(point)
                 body = frame.body().body_frame()
                 entry = groups.setdefault(body.name(), (body, [], []))
                 entry[1].append(frame.GetFixedPoseInBodyFrame().translation())
-                entry[2].append(name)
-            self._frames[key] = [(body, np.array(p).T, names) for body, p, names in groups.values()]
-        return self._frames[key]
+                entry[2].append(point)
+            order = [p for _, _, points in groups.values() for p in points]
+            index = np.array([3 * order.index(p) + "xyz".index(axis) for p, axis in rows], int)
+            self._layouts[key] = ([(body, np.array(p).T) for body, p, _ in groups.values()], index)
+        return self._layouts[key]
 
-    def _row_index(self, contacts) -> np.ndarray:
-        """Rows of the per-point (x, y, z) stack, body by body, that make up J_h."""
-        order = [name for _, _, names in self._points_by_body(contacts, self.plant) for name in names]
-        return np.array([3 * order.index(p) + (0 if axis == "x" else 2) for p, axis in self.rows(contacts)], int)
-
-    def _rows_jacobian(self, contacts, context, plant) -> np.ndarray:
-        """J_h rows (domain layout) with any scalar type: one Drake call per body."""
-        world = plant.world_frame()
+    def _rows_jacobian(self, rows, context, ad: bool = False) -> np.ndarray:
+        """Translational-velocity Jacobian rows (point, axis), any scalar: one Drake call per body."""
+        plant, world = (self.plant_ad, self.world_ad) if ad else (self.plant, self.world)
+        groups, index = self._layout(rows, ad)
         blocks = [plant.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, body, p, world, world)
-                  for body, p, _ in self._points_by_body(contacts, plant)]
-        return np.vstack(blocks)[self._row_index(contacts)]
+                  for body, p in groups]
+        return np.vstack(blocks)[index]
+
+    def _rows_bias(self, rows, context, ad: bool = False) -> np.ndarray:
+        """J̇ q̇ of the rows (point, axis), any scalar."""
+        plant, world = (self.plant_ad, self.world_ad) if ad else (self.plant, self.world)
+        groups, index = self._layout(rows, ad)
+        blocks = [plant.CalcBiasTranslationalAcceleration(context, JacobianWrtVariable.kV, body, p, world, world)
+                  for body, p in groups]
+        return np.concatenate([b.ravel(order="F") for b in blocks])[index]
+
+    def _jacobian_ad(self, rows, context):
+        """(J, ∂J/∂(q, q̇)) of the rows at the AutoDiff context."""
+        J = self._rows_jacobian(rows, context, ad=True)
+        return ExtractValue(J), ExtractGradient(J.ravel()).reshape(*J.shape, -1)
+
+    def _inverse_dynamics(self, context, a, ad: bool = False):
+        """D a + H with the force elements (gravity, ground springs, joint damping) applied."""
+        plant, forces = (self.plant_ad, self.forces_ad) if ad else (self.plant, self.forces)
+        plant.CalcForceElementsContribution(context, forces)
+        return plant.CalcInverseDynamics(context, a, forces)
+
+    # -- one AutoDiff pass per node --------------------------------------------------------------
+    def _node(self, rows, q, v, a) -> Node:
+        """The node's inverse dynamics and contact kinematics with their (q, q̇) derivatives, kept
+        for the node's other constraint: the solver evaluates the dynamics and holonomic
+        constraints of a node at the same (q, q̇, a), and the AutoDiff pass dominates both."""
+        key = (tuple(rows), np.concatenate([q, v, a]).tobytes())
+        if key in self._nodes:
+            self._nodes.move_to_end(key)
+            return self._nodes[key]
+        context = self._set_ad(q, v)
+        tau = self._inverse_dynamics(context, a, ad=True)
+        J, dJ = self._jacobian_ad(rows, context)
+        bias = self._rows_bias(rows, context, ad=True)
+        node = Node(ExtractValue(tau).ravel(), ExtractGradient(tau), J, dJ,
+                    J @ a + ExtractValue(bias).ravel(), np.einsum("ijk,j->ik", dJ, a) + ExtractGradient(bias))
+        self._nodes[key] = node
+        if len(self._nodes) > NODE_CACHE_SIZE:
+            self._nodes.popitem(last=False)
+        return node
 
     # -- eq. (1): D(q) a + H(q, v) − B u − J_hᵀ λ = 0 -----------------------------------------
     def dynamics(self, contacts, u_scale: float, force_scale: float, locks=()):
@@ -120,35 +184,16 @@ class NodeFunctions:
             lam = force_scale * z[3 * n + B.shape[1] :]
             applied = B @ u + E.T @ lam[m:]
             if not jacobian:
-                context = self.model.set_state(q, v)
-                return self._inverse_dynamics(self.plant, context, a, rows, lam[:m]) - applied, None
-            context = self._set_ad(q, v, 2 * n)
-            a_ad = np.array([AutoDiffXd(x) for x in a])
-            r = self._inverse_dynamics(self.plant_ad, context, a_ad, rows, lam[:m])
-            pc = self.model.set_state(q, v)
-            J = np.vstack([self._rows_jacobian(contacts, pc, self.plant).reshape(m, n), E])
-            jac = np.hstack([ExtractGradient(r), self.plant.CalcMassMatrix(pc), -u_scale * B, -force_scale * J.T])
-            return ExtractValue(r).ravel() - applied, jac
+                context = self._set(q, v)
+                J = self._rows_jacobian(rows, context)
+                return self._inverse_dynamics(context, a) - J.T @ lam[:m] - applied, None
+            node = self._node(rows, q, v, a)
+            dqv = node.dtau - np.einsum("i,ijk->jk", lam[:m], node.dJ)
+            M = self.plant.CalcMassMatrix(self._set(q, v))
+            jac = np.hstack([dqv, M, -u_scale * B, -force_scale * np.vstack([node.J, E]).T])
+            return node.tau - node.J.T @ lam[:m] - applied, jac
 
         return autodiff_wrap(function)
-
-    def _inverse_dynamics(self, plant, context, a, rows, lam):
-        """D a + H − J_hᵀ λ: inverse dynamics with the force elements (gravity, ground springs,
-        joint damping) and the contact forces applied."""
-        ad = plant is self.plant_ad
-        forces = (MultibodyForces_[AutoDiffXd] if ad else MultibodyForces_[float])(plant)
-        plant.CalcForceElementsContribution(context, forces)
-        scalar = AutoDiffXd if ad else float
-        world = plant.world_frame()
-        for (point, axis), f in zip(rows, lam):
-            frame = self._frame(point, ad)
-            force = np.array([scalar(0.0)] * 3, dtype=object if ad else float)
-            force[0 if axis == "x" else 2] = scalar(f)
-            R_WB = frame.body().EvalPoseInWorld(context).rotation().matrix()
-            p_BQ_W = R_WB @ frame.GetFixedPoseInBodyFrame().translation()
-            zero = np.array([scalar(0.0)] * 3, dtype=force.dtype)
-            frame.body().AddInForce(context, p_BQ_W, (SpatialForce_[AutoDiffXd] if ad else SpatialForce_[float])(zero, force), world, forces)
-        return plant.CalcInverseDynamics(context, a, forces)
 
     def contact_acceleration(self, contacts):
         """J_h a + J̇_h v over z = (q, v, a): the acceleration-level holonomic constraint of eq. (1)."""
@@ -157,69 +202,64 @@ class NodeFunctions:
         def function(z, jacobian):
             q, v, a = z[:n], z[n : 2 * n], z[2 * n :]
             if not jacobian:
-                context = self.model.set_state(q, v)
-                J = self._rows_jacobian(contacts, context, self.plant)
-                return J @ a + self._rows_bias(contacts, context, self.plant), None
-            context = self._set_ad(q, v, 2 * n)
-            J = self._rows_jacobian(contacts, context, self.plant_ad)
-            r = J @ a + self._rows_bias(contacts, context, self.plant_ad)
-            return ExtractValue(r).ravel(), np.hstack([ExtractGradient(r), ExtractValue(J).reshape(len(rows), n)])
+                context = self._set(q, v)
+                return self._rows_jacobian(rows, context) @ a + self._rows_bias(rows, context), None
+            node = self._node(rows, q, v, a)
+            return node.acc, np.hstack([node.dacc, node.J])
 
         return autodiff_wrap(function)
-
-    def _rows_bias(self, contacts, context, plant) -> np.ndarray:
-        """J̇_h v rows (domain layout) with any scalar type."""
-        world = plant.world_frame()
-        blocks = [plant.CalcBiasTranslationalAcceleration(context, JacobianWrtVariable.kV, body, p, world, world)
-                  for body, p, _ in self._points_by_body(contacts, plant)]
-        return np.vstack([block.reshape(-1, 1, order="F") for block in blocks]).ravel()[self._row_index(contacts)]
 
     # -- Δ of a strike: D(q)(v⁺ − v⁻) − J_hᵀ Λ = 0 and J_h v⁺ = 0 -------------------------------
     def impact(self, contacts, impulse_scale: float, locks=()):
         """Residual over z = (q, v⁻, v⁺, Λ̂), Λ = impulse_scale·Λ̂: momentum balance and J_h v⁺,
         J_h holding the contact rows and then the locked coordinates' unit rows."""
-        n = self.n
-        m = len(self.rows(contacts)) + len(locks)
+        n, rows = self.n, self.rows(contacts)
+        m = len(rows) + len(locks)
         E = np.eye(n)[list(locks)]
 
-        def function(z, _):
+        def function(z, jacobian):
             q, vm, vp = z[:n], z[n : 2 * n], z[2 * n : 3 * n]
             Lam = impulse_scale * z[3 * n :]
-            context = self._set_ad(q, np.zeros(n), n)
-            M = self.plant_ad.CalcMassMatrix(context)
-            J = np.vstack([self._rows_jacobian(contacts, context, self.plant_ad).reshape(-1, n),
-                           E.astype(object) * AutoDiffXd(1.0)])
-            r = np.concatenate([M @ (vp - vm) - J.T @ Lam, J @ vp])
-            dq = ExtractGradient(r)
-            Mv, Jv = ExtractValue(M), ExtractValue(J)
-            top = np.hstack([dq[:n], -Mv, Mv, -impulse_scale * Jv.T])
-            bottom = np.hstack([dq[n:], np.zeros((m, n)), Jv, np.zeros((m, m))])
-            return ExtractValue(r).ravel(), np.vstack([top, bottom])
+            context = self._set(q, np.zeros(n))
+            M = self.plant.CalcMassMatrix(context)
+            J = np.vstack([self._rows_jacobian(rows, context), E])
+            value = np.concatenate([M @ (vp - vm) - J.T @ Lam, J @ vp])
+            if not jacobian:
+                return value, None
+            # D(q) w = inverse dynamics at q̇ = 0 with no forces: its AutoDiff gives ∂(D w)/∂q.
+            context = self._set_ad(q, np.zeros(n))
+            dMw = ExtractGradient(self.plant_ad.CalcInverseDynamics(context, vp - vm, self.no_forces_ad))[:, :n]
+            dJ = self._jacobian_ad(rows, context)[1][:, :, :n]
+            top = np.hstack([dMw - np.einsum("i,ijk->jk", Lam[: len(rows)], dJ), -M, M, -impulse_scale * J.T])
+            dJvp = np.vstack([np.einsum("ijk,j->ik", dJ, vp), np.zeros((len(locks), n))])
+            bottom = np.hstack([dJvp, np.zeros((m, n)), J, np.zeros((m, m))])
+            return value, np.vstack([top, bottom])
 
         return autodiff_wrap(function)
 
     # -- contact kinematics ----------------------------------------------------------------------
     def heights(self, points):
-        """z of the named points over z = q."""
+        """z of the named points over z = q (q̇ = v here, so ∂z/∂q is the velocity Jacobian row)."""
+        rows = [(p, "z") for p in points]
 
         def function(q, jacobian):
-            value = self.model.contact_positions(q, points)[:, 1]
-            return value, self.model.contact_jacobian(q, points)[1::2] if jacobian else None
+            context = self._set(q, np.zeros(self.n))
+            groups, index = self._layout(rows, False)
+            p = np.concatenate([self.plant.CalcPointsPositions(context, body, p_BQ, self.world).ravel(order="F")
+                                for body, p_BQ in groups])[index]
+            return p, self._rows_jacobian(rows, context) if jacobian else None
 
         return autodiff_wrap(function)
 
     def vertical_velocity(self, point):
         """ż of a point over z = (q, v): J_z(q) v."""
-        n = self.n
+        n, rows = self.n, [(point, "z")]
 
-        def function(z, _):
+        def function(z, jacobian):
             q, v = z[:n], z[n:]
-            context = self._set_ad(q, np.zeros(n), n)
-            J = self.plant_ad.CalcJacobianTranslationalVelocity(
-                context, JacobianWrtVariable.kV, self._frame(point, True), np.zeros(3),
-                self.plant_ad.world_frame(), self.plant_ad.world_frame(),
-            )[2]
-            r = np.array([J @ v])
-            return ExtractValue(r).ravel(), np.hstack([ExtractGradient(r), ExtractValue(J).reshape(1, n)])
+            if not jacobian:
+                return self._rows_jacobian(rows, self._set(q, v)) @ v, None
+            J, dJ = self._jacobian_ad(rows, self._set_ad(q, v))
+            return J @ v, np.hstack([np.einsum("ijk,j->ik", dJ[:, :, :n], v), J])
 
         return autodiff_wrap(function)

@@ -48,6 +48,7 @@ from hzd_drake.phase import (
 )
 
 VELOCITY_DOMAIN = "rts"
+SATURATION_MARGIN = 0.05  # of the Bézier parameter, beyond which ``saturate`` holds y^d
 HIP_VELOCITY = "v_rhip"
 
 
@@ -104,10 +105,17 @@ class DomainOutputs:
     by the subsystem view, which keeps the prosthesis rows) or of this view; ``tau_range``
     maps the domain's τ ∈ [0, 1] onto a sub-range of a Bézier shared by two domains (rts+rhl,
     lts+lhl; ``human_data.domain_segment``). ``v_hip`` is v^d_hip, required in rts only.
+
+    ``saturate`` holds the Bézier outside [−m, 1 + m] of its parameter (m = ``SATURATION_MARGIN``;
+    y^d constant there, its τ-derivatives zero), as HZD controllers on hardware clamp τ: a domain
+    that lasts longer than planned (a late guard, a misread contact) then holds a pose instead of
+    extrapolating a degree-M polynomial, which leaves the joint range within a fraction of the
+    domain's duration. The margin keeps the clamp away from the domain boundaries, where τ is 0
+    or 1 up to rounding and a clamp would zero ∂y^d/∂τ there.
     """
 
     def __init__(self, angles: AngleMap, phase: Phase, alpha, *, v_hip: float | None = None,
-                 tau_range: tuple[float, float] = (0.0, 1.0)):
+                 tau_range: tuple[float, float] = (0.0, 1.0), saturate: bool = False):
         self.domain = phase.domain
         self.angles = angles
         self.phase = phase
@@ -121,6 +129,7 @@ class DomainOutputs:
         if not (np.isfinite(start) and np.isfinite(end) and start < end):
             raise OutputError(f"tau_range must be finite and increasing, got {tau_range}")
         self._tau_start, self._tau_scale = start, end - start
+        self.saturate = saturate
         self._zeros1 = np.zeros(len(self.names[0]))
         for shared in (self._a2, self._j1, self._zeros1):  # handed out in every OutputState
             shared.flags.writeable = False
@@ -149,7 +158,12 @@ class DomainOutputs:
         tau = p.tau(q, t)
         tau_dot = p.tau_dot(v)
         s = self._tau_start + self._tau_scale * tau  # the Bézier's own parameter
+        m = SATURATION_MARGIN
+        held = self.saturate and not -m <= s <= 1.0 + m
+        s = min(max(s, -m), 1.0 + m) if held else s
         b, db, ddb = np.split(self._derivative_rows @ s**self._powers, 3)  # y^d, ∂y^d/∂τ, ∂²y^d/∂τ²
+        if held:
+            db, ddb = 0.0 * db, 0.0 * ddb
         a2 = self._a2
         y2a_dot = a2 @ v
         return OutputState(
@@ -199,8 +213,9 @@ def _view_rows(domain: str, names: tuple[str, ...], alpha) -> np.ndarray:
 
 
 def domain_outputs(model, domain: str, alpha, start: float, end: float, *, v_hip: float | None = None,
-                   tau_range: tuple[float, float] = (0.0, 1.0)) -> DomainOutputs:
+                   tau_range: tuple[float, float] = (0.0, 1.0), saturate: bool = False) -> DomainOutputs:
     """The outputs of ``domain`` on ``model``'s coordinates (full or subsystem view); ``start``,
     ``end`` are (δ⁰, δᶠ), or (t₀, t₀ + T) for lts and lhl (``phase.phase``)."""
     angles = AngleMap.from_model(model)
-    return DomainOutputs(angles, phase(angles, domain, start, end), alpha, v_hip=v_hip, tau_range=tau_range)
+    return DomainOutputs(angles, phase(angles, domain, start, end), alpha, v_hip=v_hip, tau_range=tau_range,
+                         saturate=saturate)

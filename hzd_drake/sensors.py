@@ -19,17 +19,17 @@ What each one measures (``hzd_drake.ports`` layouts):
   moving average over N scans (the AMPRO3 pipeline's lag).
 """
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.common.yaml import yaml_load_typed
 from pydrake.multibody.math import SpatialForce
 from pydrake.systems.framework import LeafSystem
 
 from hzd_drake import ports
 from hzd_drake.model import Model
+from hzd_drake.yaml_config import load_strict
 
 CONFIG_PATH = Path(__file__).parent / "config" / "sensors.yaml"
 INSOLE_JOINT = "right_ground_spring"
@@ -116,8 +116,42 @@ class StationConfig:
 
 
 def load_config(path: Path | str = CONFIG_PATH) -> StationConfig:
-    """The station configuration from a YAML file (unknown keys are an error)."""
-    return yaml_load_typed(schema=StationConfig, filename=str(path))
+    """The station configuration from a YAML file: every key required, unknown keys refused,
+    values range-checked by :func:`check_config` (``yaml_config.ConfigError`` else)."""
+    return load_strict(StationConfig, path, validate=check_config)
+
+
+_POSITIVE = {"counts_per_rev", "period_s", "scan_period_s", "nominal_stride_s", "missed_messages", "slew_nm_per_s"}
+_SIGNED = {"pitch_bias_rad", "pitch_rate_bias_rad_s"}
+_FRACTIONS = {"unload_fraction", "lts_fraction"}
+
+
+def check_config(config: StationConfig) -> None:
+    """ValueError naming ``section.key`` for a value no station can run with: periods, rates
+    and limits > 0, fractions in (0, 1), ``average_scans`` ≥ 1, biases finite, everything else
+    (noise, thresholds, times, seeds) ≥ 0, and each tracker's ``off_n`` < ``on_n``."""
+    for section in fields(config):
+        values = getattr(config, section.name)
+        for f in fields(values):
+            key, x = f"{section.name}.{f.name}", getattr(values, f.name)
+            if f.name == "torque_limit_nm":
+                if len(x) != 2 or not all(limit > 0 for limit in x):
+                    raise ValueError(f"{key} must be two limits > 0 (knee, ankle), got {x}")
+            elif f.name in _SIGNED:
+                if not np.isfinite(x):
+                    raise ValueError(f"{key} must be finite, got {x}")
+            elif f.name in _POSITIVE and not x > 0:
+                raise ValueError(f"{key} must be > 0, got {x}")
+            elif f.name in _FRACTIONS and not 0 < x < 1:
+                raise ValueError(f"{key} must be between 0 and 1, got {x}")
+            elif f.name == "average_scans" and not x >= 1:
+                raise ValueError(f"{key} must be at least 1, got {x}")
+            elif not x >= 0:
+                raise ValueError(f"{key} must be ≥ 0, got {x}")
+    for name in ("prosthesis_tracker", "true_tracker"):
+        tracker = getattr(config, name)
+        if not tracker.off_n < tracker.on_n:
+            raise ValueError(f"{name}.off_n ({tracker.off_n}) must be below {name}.on_n ({tracker.on_n})")
 
 
 def noiseless(config: StationConfig) -> StationConfig:

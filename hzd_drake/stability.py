@@ -76,7 +76,7 @@ class Passage:
 class ClosedLoop:
     """The exact hybrid model (§II) under the output-zeroing controller, with a torque log.
 
-    ``accuracy`` is the error-controlled RK3 integrator's target; ``witness_accuracy`` sets the
+    ``accuracy`` is the error-controlled RK5 integrator's target; ``witness_accuracy`` sets the
     context accuracy that Drake's witness isolation reads (isolation window 0.01·witness_accuracy s;
     ``hybrid_model.make_simulator``); a run stops as diverged beyond ``max_speed`` (no gait joint
     or body moves faster than ~10 rad/s or m/s).
@@ -290,10 +290,13 @@ class StabilityReport:
         }
 
 
-def certify(subject, gait, *, epsilon: float = 0.05, accuracy: float = 1e-8, witness_accuracy: float = 1e-10,
+def certify(subject, gait, *, epsilon: float | None = None, accuracy: float = 1e-8, witness_accuracy: float = 1e-10,
             fd_step: float = 1e-4, newton_steps: int = 2, check_fd_step: bool = False,
             initial_state=None) -> StabilityReport:
     """Fixed-point error and Poincaré eigenvalues of ``gait`` for ``subject`` (module docstring).
+
+    ``epsilon`` of the output-zeroing gains defaults to the gait's own ``output_epsilon``, the ε
+    of the output dynamics its nodes satisfy (``collocation``), else 0.05 s.
 
     ``initial_state`` (q, q̇) defaults to the gait's rhs start (``closed_loop.gait_state``: its
     first rhs node if it has node states). The nominal cycle is also run at 10× tighter
@@ -304,6 +307,8 @@ def certify(subject, gait, *, epsilon: float = 0.05, accuracy: float = 1e-8, wit
 
     start = time.perf_counter()
     model = Model(subject)
+    if epsilon is None:
+        epsilon = getattr(getattr(gait, "options", None), "output_epsilon", OutputZeroingGains.epsilon)
     gains = OutputZeroingGains(epsilon)
     loop = ClosedLoop(model, gait, gains=gains, accuracy=accuracy, witness_accuracy=witness_accuracy)
     max_time = 2.0 * sum(float(d) for d in gait.duration.values())

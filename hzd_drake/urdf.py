@@ -24,7 +24,7 @@ from hzd_drake.subject import Subject
 HZD_NAMESPACE = "https://github.com/hzd-drake/hzd-drake/urdf"
 BASE_JOINT = "base"
 SUBSYSTEM_BASE_JOINT = "socket_base"
-CONTACT_SPHERE_RADIUS_M = 0.01
+CONTACT_SPHERE_RADIUS_M = 0.002
 CONTACT_STIFFNESS_N_PER_M = 1.0e7
 """Point-contact stiffness of the sole spheres for contact simulation: the shoe compliance is
 the ground-spring joint, so the sphere only needs to be stiff (k ≫ 60 000 N/m)."""
@@ -146,3 +146,15 @@ def write_model(subject: Subject, out_dir: Path) -> list[Path]:
         write_text(Path(out_dir) / name, text)
         paths.append(Path(out_dir) / name)
     return paths
+
+
+def dynamics_text(urdf_text: str) -> str:
+    """The URDF without its ``<visual>`` and ``<collision>`` elements: what the dynamics (and so
+    a gait) depend on. Contact-simulation geometry and looks can change without invalidating
+    gaits; inertias, joints, limits, frames and springs cannot."""
+    root = ET.fromstring(urdf_text)
+    for link in root.iter("link"):
+        for child in [c for c in link if c.tag in ("visual", "collision")]:
+            link.remove(child)
+    return ET.tostring(root, encoding="unicode")
+

@@ -76,12 +76,16 @@ class ModelAndExperimentTest(unittest.TestCase):
 
     def test_experiment_writes_models_pictures_and_summary(self):
         with tempfile.TemporaryDirectory() as tmp:
-            r = run("experiment", "--out", tmp, "--json")
+            r = run("experiment", "--out", tmp, "--quick", "--json")
             self.assertEqual(r.returncode, 0, r.stderr)
             result = last_json(r.stdout)
             self.assertEqual(len(result["files"]), 4)
+            magic = {".png": b"\x89PNG\r\n\x1a\n", ".pdf": b"%PDF"}
             for figure in result["figures"]:
-                self.assertEqual(Path(figure).read_bytes()[:8], b"\x89PNG\r\n\x1a\n")
+                self.assertTrue(Path(figure).read_bytes().startswith(magic[Path(figure).suffix]), figure)
             subjects = json.loads(Path(result["subjects"]).read_text())
             self.assertEqual([s["subject"]["name"] for s in subjects], ["subject1", "subject2"])
+            self.assertEqual(sorted((r["subject"], r["controller"]) for r in result["table"]),
+                             sorted((s, c) for s in (1, 2) for c in ("sensor", "no-sensor", "pd")))
+            self.assertIn("Table I", Path(tmp, "table_I.md").read_text())
             self.assertEqual([p.name for p in Path(tmp).iterdir() if p.name.startswith(".")], [])

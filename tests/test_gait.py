@@ -21,6 +21,7 @@ from hzd_drake.gait_optimization import SolveReport, max_violation, seed, set_in
 from hzd_drake.model import Model
 from hzd_drake.outputs import output_names
 from hzd_drake.subject import SubjectError, reference_subject
+from hzd_drake.urdf import dynamics_text
 
 ARRAYS = ("t", "q", "v", "a", "u", "lam")
 
@@ -76,10 +77,13 @@ class FromSolutionTest(GaitTestCase):
         with self.assertRaisesRegex(ValueError, "differs from the data in shipped data set 'winter_average'"):
             gait_module.HumanDataSource.of(replace(hd.subject_data(2), name="winter_average"))
 
-    def test_model_hash_is_of_the_full_model_urdf(self):
+    def test_model_hash_is_of_the_full_models_dynamics(self):
         import hashlib
 
-        self.assertEqual(self.gait.model_sha256, hashlib.sha256(Model(self.subject).urdf_text.encode()).hexdigest())
+        dynamics = dynamics_text(Model(self.subject).urdf_text)
+        self.assertEqual(self.gait.model_sha256, hashlib.sha256(dynamics.encode()).hexdigest())
+        self.assertNotIn("<collision", dynamics)
+        self.assertIn("<inertial", dynamics)
 
 
 class ProtocolTest(GaitTestCase):

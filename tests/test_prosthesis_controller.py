@@ -1,4 +1,5 @@
-"""The prosthesis controllers of paper §IV–§V on states of a human-data gait: the ID-CLF-QP's
+"""The prosthesis controllers of paper §IV–§V on states of a human-data gait and of the shipped
+optimized gait: the ID-CLF-QP's
 solution against the subsystem dynamics (eq. (2)), the CLF inequality, its KKT conditions and a
 second solver; the paper's claim that on the gait the QP returns the gait's torques; the force
 maps; the Drake system."""
@@ -269,3 +270,70 @@ class DrakeSystemTest(unittest.TestCase):
 
 if __name__ == "__main__":
     unittest.main()
+
+
+class OptimizedGaitTest(unittest.TestCase):
+    """On the shipped optimized gait's nodes, with the signals the prosthesis would sense there
+    (``gait_signals``: F_f from the base rows of eq. (2), the insole from the gait's ground
+    forces). With k_ya = 0 (``InverseDynamicsOnTheGaitTest``: otherwise ν_pd ≠ 0 on the zero
+    dynamics) and the gait's v^d_hip the QP returns the gait's torques; the tolerance per node is
+    the subsystem model's own mismatch there — the joint-row residual of eq. (2) with the gait's
+    data (the device model folds the shoe sole and its spring into the foot) — plus 0.5 N·m.
+    Perturbed node states: eq. (2), the CLF inequality and the KKT conditions hold."""
+
+    @classmethod
+    def setUpClass(cls):
+        from hzd_drake.controllers.gait_signals import node_signals
+        from hzd_drake.gait import load_shipped_gait
+
+        cls.gait = load_shipped_gait(1)
+        full = Model(reference_subject(1))
+        cls.nodes = {d: node_signals(full, MODEL, cls.gait, d) for d in ports.DOMAIN_NAMES}
+
+    def tick(self, control, domain, k, encoders=None, imu=None):
+        n = self.nodes[domain]
+        sensed_encoders, sensed_imu, load_cell, insole = n.sensors(k, MODEL)
+        memory = Memory(index(domain), -float(n.t[k]))  # entered t_k ago: the time-based τ
+        encoders = sensed_encoders if encoders is None else encoders
+        imu = sensed_imu if imu is None else imu
+        return control.tick(0.0, encoders, imu, load_cell, insole, index(domain), memory), load_cell, insole
+
+    def test_torques_on_the_gait_are_the_gaits_own(self):
+        control = ProsthesisControl(MODEL, self.gait, "sensor", CONFIG.replace(k_ya=0.0))
+        worst = 0.0
+        for domain, n in self.nodes.items():
+            for k in range(len(n.t)):
+                command, *_ = self.tick(control, domain, k)
+                error = np.abs(command.torque - n.torque[k])
+                with self.subTest(domain=domain, node=k):
+                    self.assertEqual(command.status, Status.OK)
+                    self.assertTrue(np.all(error <= np.abs(n.joint_residual[k]) + 0.5), (error, n.joint_residual[k]))
+                worst = max(worst, float(error.max()))
+        self.assertLess(worst, 10.0)
+
+    def test_qp_on_perturbed_gait_states_keeps_dynamics_clf_and_kkt(self):
+        control = ProsthesisControl(MODEL, self.gait, "sensor")
+        rng = np.random.default_rng(4)
+        for domain, n in self.nodes.items():
+            for k in range(0, len(n.t), 4):
+                encoders, imu, *_ = n.sensors(k, MODEL)
+                encoders = encoders + rng.normal(scale=[0.05, 0.05, 0.5, 0.5])
+                imu = imu + rng.normal(scale=[0.02, 0.2, 0.1, 0.1])
+                command, load_cell, insole = self.tick(control, domain, k, encoders, imu)
+                s, solution, terms = control.last
+                qp = control.domains[index(domain)].qp
+                lam = np.zeros(terms.Jh.shape[0])
+                lam[qp.free_rows] = solution.lam
+                lam[qp.contacts.z_rows] = qp.contacts.z_forces(insole)
+                residual = (terms.D @ solution.qdd + terms.H - MODEL.actuation_matrix() @ solution.u
+                            - terms.Jh.T @ lam - terms.Jf.T @ load_cell)
+                clf = control.domains[index(domain)].clf
+                xi = clf.xi(s.y1, s.y2, s.y2_dot)
+                v_dot = clf.LfV(xi) + clf.LgV(xi) @ (s.Jdot_v + s.J @ solution.qdd)
+                stationarity, primal, complementarity = kkt_residuals(solution)
+                with self.subTest(domain=domain, node=k):
+                    self.assertEqual(command.status, Status.OK)
+                    self.assertLess(np.abs(residual).max(), 1e-8)
+                    self.assertLessEqual(v_dot, -clf.rate * clf.V(xi) + solution.zeta + 1e-6 * (1 + abs(v_dot)))
+                    self.assertLess(max(stationarity, complementarity), 1e-6)
+                    self.assertLess(primal, 1e-8)

@@ -28,7 +28,7 @@ def main(argv=None) -> int:
     source.add_argument("--gait", help="gait file (default: the subject's shipped gait)")
     source.add_argument("--human-data-gait", action="store_true",
                         help="the human-data stand-in gait (not a periodic orbit: expect a reported failure)")
-    parser.add_argument("--epsilon", type=float, default=0.05, help="output-zeroing gain scale ε, s")
+    parser.add_argument("--epsilon", type=float, help="output-zeroing gain scale ε, s (default: the gait's)")
     parser.add_argument("--accuracy", type=float, default=1e-8, help="integrator accuracy")
     parser.add_argument("--fd-step", type=float, default=1e-4, help="central-difference step")
     parser.add_argument("--newton-steps", type=int, default=2, help="chord-Newton refinement steps")

@@ -188,9 +188,9 @@
       </material>
     </visual>
     <collision name="lh">
-      <origin xyz="-0.0586872 0 -0.02958" rpy="0 0 0" />
+      <origin xyz="-0.0586872 0 -0.03758" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.01" />
+        <sphere radius="0.002" />
       </geometry>
       <drake:proximity_properties>
         <drake:point_contact_stiffness value="10000000" />
@@ -200,9 +200,9 @@
       </drake:proximity_properties>
     </collision>
     <collision name="lt">
-      <origin xyz="0.1413828 0 -0.02958" rpy="0 0 0" />
+      <origin xyz="0.1413828 0 -0.03758" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.01" />
+        <sphere radius="0.002" />
       </geometry>
       <drake:proximity_properties>
         <drake:point_contact_stiffness value="10000000" />
@@ -228,9 +228,9 @@
       </material>
     </visual>
     <collision name="rh">
-      <origin xyz="-0.0586872 0 -0.015" rpy="0 0 0" />
+      <origin xyz="-0.0586872 0 -0.023" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.01" />
+        <sphere radius="0.002" />
       </geometry>
       <drake:proximity_properties>
         <drake:point_contact_stiffness value="10000000" />
@@ -240,9 +240,9 @@
       </drake:proximity_properties>
     </collision>
     <collision name="rt">
-      <origin xyz="0.1413828 0 -0.015" rpy="0 0 0" />
+      <origin xyz="0.1413828 0 -0.023" rpy="0 0 0" />
       <geometry>
-        <sphere radius="0.01" />
+        <sphere radius="0.002" />
       </geometry>
       <drake:proximity_properties>
         <drake:point_contact_stiffness value="10000000" />

@@ -1,6 +1,6 @@
 # Sensor, domain-tracker and safety parameters of the AMPRO3 stations (paper §V), loaded by
-# hzd_drake.sensors.load_config with Drake's yaml_load_typed. Every value states its source;
-# "estimate" marks a value the paper and its references do not give.
+# hzd_drake.sensors.load_config (every key required, values range-checked). Every value states
+# its source; "estimate" marks a value the paper and its references do not give.
 encoders:
   # ELMO Gold Solo Whistle drives report the incremental encoders (paper §V). Joint-side
   # resolution, estimate: 1000-line motor encoder, x4 quadrature, ~100:1 pulley + harmonic drive.

@@ -7,9 +7,7 @@ import time
 
 import numpy as np
 
-from hzd_drake import human_data as hd
 from hzd_drake import ports
-from hzd_drake.controllers.gait import human_data_gait, surface_state
 from hzd_drake.controllers.prosthesis_controller import Memory, ProsthesisControl
 
 
@@ -21,27 +19,33 @@ def sensor_vectors(model, q, v):
     return encoders, imu
 
 
-def tick_benchmark(subject=None, mode: str = "sensor", ticks: int = 300, solver: str | None = None) -> dict:
-    """Median and p99 tick time (ms) per domain on perturbed gait states, for the persistent
-    program and for one rebuilt every tick: {domain: {median, p99, rebuilt_median, rebuilt_p99}}."""
+def tick_benchmark(subject_number: int = 1, mode: str = "sensor", ticks: int = 300, solver: str | None = None) -> dict:
+    """Median and p99 tick time (ms) per domain on the shipped optimized gait's node states
+    (perturbed) with the forces the prosthesis would sense there (``gait_signals``), for the
+    persistent program and for one rebuilt every tick: {domain: {median, p99, rebuilt_median,
+    rebuilt_p99}}."""
+    from hzd_drake.controllers.gait_signals import node_signals
+    from hzd_drake.gait import load_shipped_gait
     from hzd_drake.model import Model
     from hzd_drake.subject import reference_subject
 
-    model = Model(subject or reference_subject(1), subsystem=True)
-    gait = human_data_gait(model.subject, hd.subject_data(1))
+    subject = reference_subject(subject_number)
+    model, full, gait = Model(subject, subsystem=True), Model(subject), load_shipped_gait(subject_number)
     rng = np.random.default_rng(0)
     controls = {persistent: ProsthesisControl(model, gait, mode, persistent=persistent, solver=solver)
                 for persistent in (True, False)}
     report = {}
     for index, domain in enumerate(ports.DOMAIN_NAMES):
+        nodes = node_signals(full, model, gait, domain)
         times = {True: [], False: []}
         for k in range(ticks):
-            q, v, t = surface_state(model, gait, domain, tau=(k % 50) / 50.0)
-            encoders, imu = sensor_vectors(model, q, v)
+            node = k % len(nodes.t)
+            encoders, imu, load_cell, insole = nodes.sensors(node, model)
             encoders = encoders + rng.normal(scale=[0.02, 0.02, 0.2, 0.2])
+            memory = Memory(index, -float(nodes.t[node]), 0)
             for persistent, control in controls.items():
                 start = time.perf_counter()
-                control.tick(t, encoders, imu, [0.0, -400.0, 0.0], [400.0, 5.0], index, Memory(index, 0.0, 0))
+                control.tick(0.0, encoders, imu, load_cell, insole, index, memory)
                 times[persistent].append(time.perf_counter() - start)
         ms = {p: 1e3 * np.array(x[10:]) for p, x in times.items()}  # skip the first (warm-up) ticks
         report[domain] = {"median": float(np.median(ms[True])), "p99": float(np.percentile(ms[True], 99)),

@@ -1,16 +1,19 @@
 """Controller gains and weights (paper §IV–§V), one YAML file for every subject.
 
-(No ``from __future__ import annotations``: yaml_load_typed reads the real field types.)
+(No ``from __future__ import annotations``: ``yaml_config.load_strict`` reads the real field types.)
 
-``hzd_drake/config/controller.yaml`` is read with Drake's ``yaml_load_typed`` into
+``hzd_drake/config/controller.yaml`` is read strictly (``yaml_config.load_strict``) into
 :class:`ControllerConfig`; every key must be present (the NaN placeholders below are never used).
 """
 
+import contextlib
 import dataclasses
 import math
 from importlib import resources
 
-from pydrake.common.yaml import yaml_load_typed
+from hzd_drake.yaml_config import load_strict
+
+POSITIVE = ("rate_hz", "clf_epsilon", "clf_q")
 
 SOLVERS = ("osqp", "clarabel")
 
@@ -49,9 +52,11 @@ class ControllerConfig:
         numbers = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.type is float}
         if all(math.isnan(x) for x in numbers.values()):
             return
-        bad = [name for name, x in numbers.items() if not (math.isfinite(x) and x >= 0)]
-        if bad or self.rate_hz <= 0 or self.clf_epsilon <= 0 or self.clf_q <= 0:
-            raise ValueError(f"controller config: {bad or 'rate_hz, clf_epsilon, clf_q'} must be finite and > 0 / ≥ 0")
+        bad = [f"{name} = {x}" for name, x in numbers.items()
+               if not (math.isfinite(x) and (x > 0 if name in POSITIVE else x >= 0))]
+        if bad:
+            raise ValueError(f"controller config: {', '.join(bad)}: gains, weights and limits must be finite "
+                             f"and ≥ 0, and {', '.join(POSITIVE)} > 0")
         if self.solver not in SOLVERS:
             raise ValueError(f"controller config: solver must be one of {SOLVERS}, got {self.solver!r}")
 
@@ -64,19 +69,6 @@ def default_config_path():
 
 
 def load_config(path=None) -> "ControllerConfig":
-    """The shipped ``controller.yaml`` (or ``path``), every key required."""
-    with resources.as_file(default_config_path()) if path is None else _nullcontext(path) as file:
-        config = yaml_load_typed(schema=ControllerConfig, filename=str(file), allow_schema_with_no_yaml=False)
-    config.__post_init__()
-    return config
-
-
-class _nullcontext:
-    def __init__(self, value):
-        self.value = value
-
-    def __enter__(self):
-        return self.value
-
-    def __exit__(self, *exc):
-        return False
+    """The shipped ``controller.yaml`` (or ``path``), every key required (``ConfigError`` else)."""
+    with resources.as_file(default_config_path()) if path is None else contextlib.nullcontext(path) as file:
+        return load_strict(ControllerConfig, file)

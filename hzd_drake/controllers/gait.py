@@ -56,15 +56,17 @@ _PROSTHESIS_CONTACTS = {
 }
 
 
-def controller_outputs(model, gait: GaitLike, domain: str) -> DomainOutputs:
-    """The subsystem outputs of ``domain`` as the controller evaluates them: a time-based τ is
-    measured from the domain's entry, (0, T) instead of (t₀, t₀ + T)."""
+def controller_outputs(model, gait: GaitLike, domain: str, saturate: bool = True) -> DomainOutputs:
+    """The outputs of ``domain`` as a controller evaluates them: a time-based τ is measured
+    from the domain's entry, (0, T) instead of (t₀, t₀ + T); the Bézier held at its ends
+    outside its range (``saturate``, ``outputs.DomainOutputs``) unless the ideal certificate
+    controller asks otherwise."""
     start, end = gait.phase_range[domain]
     if domain in TIME_PHASE_DOMAINS:
         start, end = 0.0, end - start
     v_hip = gait.v_hip.get(domain) if domain == "rts" else None
     return domain_outputs(model, domain, gait.alpha[domain], start, end, v_hip=v_hip,
-                          tau_range=tuple(gait.tau_range[domain]))
+                          tau_range=tuple(gait.tau_range[domain]), saturate=saturate)
 
 
 def _segment_bezier(fit, names) -> Bezier:

@@ -77,7 +77,7 @@ class OutputZeroingControl:
         self.model = model
         self.gains = OutputZeroingGains() if gains is None else gains
         self.system = six_domain_walk() if system is None else system
-        self.outputs = {d.name: controller_outputs(model, gait, d.name) for d in self.system.domains}
+        self.outputs = {d.name: controller_outputs(model, gait, d.name, saturate=False) for d in self.system.domains}
         self.inputs = {d.name: input_matrix(model, d) for d in self.system.domains}
 
     def command(self, domain: str, q, v, t_in_domain: float) -> OutputZeroingCommand:

@@ -1,0 +1,59 @@
+"""One command from the human-data seed to a fine-mesh gait (paper §III; DESIGN §6 ``optimize``):
+mesh continuation. The seed is solved on the coarsest mesh, each solution is resampled onto the
+next finer mesh (``gait_optimization.guess_from_gait``) and solved again.
+
+Why: from the seed, IPOPT converges on 2 intervals per domain (both reference subjects) but can
+wander off on finer meshes (subject 2 on 4 intervals: the restoration phase diverged); from a
+coarse solution the finer problem starts feasible to ~1e-1 and converges. The finer mesh is what
+makes the gait reproducible: on the exact hybrid model, 8 intervals reproduce the single-support
+domains of subject 1's gait to |Δq̇| < 0.1 at the next guard, 4 intervals to ~1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+from hzd_drake.collocation import GaitOptions, GaitProgram
+from hzd_drake.gait import Gait
+from hzd_drake.gait_optimization import SolveReport, guess_from_gait, solve
+
+COARSEST_INTERVALS = 2
+
+
+def mesh_sequence(intervals: int) -> list[int]:
+    """2, 4, 8, … up to ``intervals`` (which ends the sequence even if not a power of two)."""
+    meshes = [min(COARSEST_INTERVALS, intervals)]
+    while meshes[-1] < intervals:
+        meshes.append(min(2 * meshes[-1], intervals))
+    return meshes
+
+
+@dataclass
+class Stage:
+    intervals: int
+    report: SolveReport
+
+
+def optimize(subject, data, options: GaitOptions, solver: str = "ipopt", *, warm_start: Gait | None = None,
+             human_data_path=None, progress=print, **solve_options) -> tuple[Gait, list[Stage]]:
+    """The gait on ``options.intervals`` intervals from the seed through ``mesh_sequence``, or,
+    with ``warm_start``, in one solve from that gait. The returned gait records the final solve,
+    with the solve time of all stages."""
+    meshes = [options.intervals] if warm_start is not None else mesh_sequence(options.intervals)
+    gait, stages, start = warm_start, [], time.perf_counter()
+    for intervals in meshes:
+        program = GaitProgram(subject, data, dataclasses.replace(options, intervals=intervals))
+        guess = None if gait is None else guess_from_gait(program, gait)
+        progress(f"{subject.name}: {intervals} intervals per domain, {program.prog.num_vars()} variables; "
+                 f"solving with {solver} from {'the human-data seed' if gait is None else 'the previous gait'} ...")
+        report = solve(program, solver, initial_guess=guess, **solve_options)
+        stages.append(Stage(intervals, report))
+        progress(f"  {report.status} in {report.solve_time_s:.1f} s, {report.iterations} iterations, "
+                 f"violation {report.max_constraint_violation:.1e}")
+        gait = Gait.from_solution(program, report, human_data_path=human_data_path)
+        if not report.success:
+            break
+    gait.solve_time_s = time.perf_counter() - start
+    return gait, stages
