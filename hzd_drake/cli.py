@@ -41,6 +41,16 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _fault(text: str):
+    """argparse type: a fault ``NAME[=VALUE]`` (``faults.parse_fault``)."""
+    from hzd_drake.faults import parse_fault
+
+    try:
+        return parse_fault(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
 def _output(path: str, flag: str, directory: bool = False) -> Path:
     """``path`` of an output file (or folder), refused before any work is done if it cannot be
     written: it exists as the other kind, or its nearest existing ancestor is not a writable
@@ -224,10 +234,12 @@ def cmd_simulate(args) -> None:
         from pydrake.geometry import Meshcat
 
         meshcat = Meshcat()
-    loop = build_closed_loop(subject, gait, args.controller, meshcat=meshcat, hardware_stub=args.hardware_stub)
+    loop = build_closed_loop(subject, gait, args.controller, meshcat=meshcat, hardware_stub=args.hardware_stub,
+                             faults=args.fault)
     duration = args.steps * gait.period
     print(f"{subject.name}: {args.controller} controller, {args.steps} steps ({duration:.2f} s)"
-          + (" through the LCM hardware stub" if args.hardware_stub else ""), flush=True)
+          + (" through the LCM hardware stub" if args.hardware_stub else "")
+          + "".join(f", fault {fault}" for fault in args.fault), flush=True)
     if meshcat is not None:
         meshcat.StartRecording()
     result = simulate(loop, duration, initial_state=gait_state(loop.model, gait))
@@ -241,12 +253,31 @@ def cmd_simulate(args) -> None:
     out = {"steps_completed": summary["steps_completed"], "fell": summary["fell"],
            "fall_reason": summary["fall_reason"], "knee_rmse_rad": summary["knee_rmse_rad"],
            "ankle_rmse_rad": summary["ankle_rmse_rad"], "realtime_factor": summary["realtime_factor"],
-           "qp_failures": summary["qp_failures"], "sim_time_s": summary["sim_time"]}
+           "qp_failures": summary["qp_failures"], "sim_time_s": summary["sim_time"],
+           "faults": [str(fault) for fault in args.fault]}
     lines = [f"simulated {summary['sim_time']:.2f} s: {summary['steps_completed']} steps, "
              + (f"FELL ({summary['fall_reason']})" if summary["fell"] else "no fall"),
              f"knee RMSE {summary['knee_rmse_rad']:.4f} rad, ankle RMSE {summary['ankle_rmse_rad']:.4f} rad, "
              f"realtime factor {summary['realtime_factor']:.2f}"]
     _print_result(args, out, lines)
+
+
+def cmd_robustness(args) -> None:
+    """The fault campaign (issue 8, ``hzd_drake.robustness``): faults × controllers × subjects;
+    ``--quick`` is the smoke-test campaign, the other options override the campaign's lists."""
+    from dataclasses import replace
+
+    from hzd_drake.robustness import QUICK, Campaign, run_campaign, table_markdown, write_tables
+
+    out = _output(args.out, "--out", directory=True)
+    chosen = {"faults": args.fault, "controllers": args.controller, "subjects": args.subject, "cycles": args.cycles}
+    campaign = replace(QUICK if args.quick else Campaign(),
+                       **{key: tuple(value) if isinstance(value, list) else value
+                          for key, value in chosen.items() if value})
+    runs = run_campaign(campaign, progress=lambda line: print(line, flush=True))
+    files = write_tables(runs, out)
+    lines = table_markdown(runs).splitlines() + [f"wrote {', '.join(map(str, files))}"]
+    _print_result(args, {"rows": [run.row() for run in runs], "files": [str(f) for f in files]}, lines)
 
 
 def cmd_bench(args) -> None:
@@ -256,9 +287,9 @@ def cmd_bench(args) -> None:
 
     from hzd_drake import human_data as hd
     from hzd_drake.closed_loop import build_closed_loop, simulate
-    from hzd_drake.collocation import GaitProgram
+    from hzd_drake.collocation import GaitOptions
     from hzd_drake.controllers.bench import tick_benchmark
-    from hzd_drake.gait_optimization import solve
+    from hzd_drake.optimize import SHIPPED_INTERVALS, optimize
     from hzd_drake.subject import REFERENCE_SUBJECTS
 
     result = {"trajopt": {}, "controller_tick_ms": {}, "realtime_factor": {}}
@@ -266,10 +297,13 @@ def cmd_bench(args) -> None:
         for number, subject in REFERENCE_SUBJECTS.items():
             for solver in ("ipopt", "snopt"):
                 print(f"trajopt: subject {number}, {solver} ...", flush=True)
-                report = solve(GaitProgram(subject, hd.subject_data(number)), solver, verbose=False)
+                gait, stages = optimize(subject, hd.subject_data(number), GaitOptions(intervals=SHIPPED_INTERVALS),
+                                        solver, progress=lambda line: None)
                 result["trajopt"].setdefault(subject.name, {})[solver] = {
-                    "solve_time_s": report.solve_time_s, "iterations": report.iterations,
-                    "success": report.success, "max_constraint_violation": report.max_constraint_violation}
+                    "solve_time_s": gait.solve_time_s, "success": stages[-1].report.success,
+                    "stages": [{"intervals": st.intervals, "solve_time_s": st.report.solve_time_s,
+                                "iterations": st.report.iterations} for st in stages],
+                    "max_constraint_violation": gait.max_constraint_violation}
     print("controller ticks ...", flush=True)
     ticks = tick_benchmark()
     result["controller_tick_ms"] = {
@@ -332,7 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--human-data", help="gait CSV (default: the subject's shipped data set)")
     p.add_argument("--solver", choices=("ipopt", "snopt"), default="ipopt")
     p.add_argument("--out", help="gait file to write (default: SUBJECT_gait.json)")
-    p.add_argument("--intervals", type=_positive_int, default=8,
+    p.add_argument("--intervals", type=_positive_int, default=8,  # optimize.SHIPPED_INTERVALS
                    help="Hermite-Simpson intervals per domain (default 8, the shipped gaits' mesh; "
                         "solved through 2, 4, ... from the seed)")
     p.add_argument("--warm-start", help="start from this gait file (e.g. a coarser mesh's solution)")
@@ -347,6 +381,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gait", help="gait file (default: the shipped gait of --subject)")
     p.add_argument("--hardware-stub", action="store_true", help="run the controller over LCM")
     p.add_argument("--meshcat-html", help="write a Meshcat animation of the walk to this HTML file")
+    p.add_argument("--fault", action="append", type=_fault, default=[], metavar="NAME[=VALUE]",
+                   help="inject a fault (repeatable; hzd_drake.faults.FAULTS, e.g. sensor_latency=0.02)")
     p = command("bench", cmd_bench, "benchmarks: gait solves, controller ticks, realtime factor", subject=False)
     p.add_argument("--skip-trajopt", action="store_true", help="skip the four cold gait solves")
     p.add_argument("--duration", type=_positive_float, default=1.0, help="simulated seconds per closed-loop run")
@@ -355,6 +391,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--cycles", type=_positive_int, default=8, help="analysed step cycles per run (default 8, the paper's)")
     p.add_argument("--quick", action="store_true", help="1 analysed step cycle per run (a smoke test)")
+    p = command("robustness", cmd_robustness, "the fault campaign: faults x controllers x subjects", subject=False)
+    p.add_argument("--out", default="results", help="output folder for robustness.md/.csv (default: results)")
+    p.add_argument("--cycles", type=_positive_int, help="analysed step cycles per run (default 8; --quick: 1)")
+    p.add_argument("--fault", action="append", type=_fault, metavar="NAME[=VALUE]",
+                   help="a fault to run (repeatable; default: every fault at its documented level)")
+    p.add_argument("--controller", action="append", choices=("sensor", "no-sensor", "pd"),
+                   help="a controller to run (repeatable; default: all three)")
+    p.add_argument("--subject", action="append", type=int, choices=(1, 2),
+                   help="a reference subject to run (repeatable; default: both)")
+    p.add_argument("--quick", action="store_true",
+                   help="smoke test: subject 1, sensor controller, 3 faults, 1 cycle (plus the baseline)")
     return parser
 
 

@@ -42,6 +42,7 @@ from hzd_drake.controllers.prosthesis_controller import ProsthesisController
 from hzd_drake.controllers.safety import Status
 from hzd_drake.domain_dynamics import constrained_velocity, constraint_jacobian, constraint_rows
 from hzd_drake.domain_tracker import DOMAIN_TIME, TRUE_DOMAIN
+from hzd_drake.faults import Wiring, insert_faults
 from hzd_drake.hardware import make_device_emulator, make_hardware_station
 from hzd_drake.hybrid import six_domain_walk
 from hzd_drake.model import Model, ground_springs
@@ -156,18 +157,20 @@ class ClosedLoop:
     gait: object  # the gait the human follows
     prosthesis_gait: Gait  # the prosthesis's copy (v^d_hip, module docstring)
     meshcat: object = None
+    setup: tuple = ()  # what the faults do to a new root context (``faults.Wiring.setup``)
 
 
 def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v_hip: float | None = 0.0,
                       human_config: HumanControllerConfig | None = None, station_config=None,
                       prosthesis_config=None, meshcat=None, limp_human: bool = False,
-                      hardware_stub: bool = False, start_domain: str = "rhs") -> ClosedLoop:
+                      hardware_stub: bool = False, start_domain: str = "rhs", faults=()) -> ClosedLoop:
     """Station + prosthesis controller (``controller`` mode) + human controller (module docstring).
     ``limp_human`` feeds zero human torque to the plant (the controller still runs and is logged):
     a walker that must fall, for checking the fall detector. ``hardware_stub`` puts the AMPRO3
     hardware station between the controller and the simulated station, which then runs as the
     device emulator behind in-process LCM (``hardware``): the controller sees only LCM.
-    ``start_domain`` seeds both domain trackers (the domain of the initial state)."""
+    ``start_domain`` seeds both domain trackers (the domain of the initial state). ``faults``
+    (``faults.Fault``s) are spliced between the station and the prosthesis controller, in order."""
     builder = DiagramBuilder()
     station = make_station(subject, station_config, initial_domain=start_domain, meshcat=meshcat)
     if hardware_stub:
@@ -181,13 +184,16 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
         Model(subject, subsystem=True), prosthesis_gait, controller, prosthesis_config))
     model = Model(subject)
     human = builder.AddNamedSystem("human", HumanController(model, gait, human_config))
-    for name in (ports.ENCODERS, ports.IMU, ports.LOAD_CELL, ports.INSOLE, ports.DOMAIN):
-        builder.Connect(io.GetOutputPort(name), prosthesis.GetInputPort(name))
+    wiring = Wiring(builder, station, prosthesis.period, {name: io.GetOutputPort(name) for name in (
+        ports.ENCODERS, ports.IMU, ports.LOAD_CELL, ports.INSOLE, ports.DOMAIN)},
+        prosthesis.GetOutputPort(ports.PROSTHESIS_TORQUE))
+    insert_faults(faults, wiring)
+    for name, port in wiring.sensors.items():
+        builder.Connect(port, prosthesis.GetInputPort(name))
     for name in (ports.STATE, TRUE_DOMAIN, f"{TRUE_DOMAIN}_time"):
         builder.Connect(s.GetOutputPort(name), human.GetInputPort(name))
-    torque = prosthesis.GetOutputPort(ports.PROSTHESIS_TORQUE)
-    builder.Connect(torque, io.GetInputPort(ports.PROSTHESIS_TORQUE))
-    builder.Connect(torque, human.GetInputPort(ports.PROSTHESIS_TORQUE))
+    builder.Connect(wiring.torque, io.GetInputPort(ports.PROSTHESIS_TORQUE))
+    builder.Connect(wiring.torque, human.GetInputPort(ports.PROSTHESIS_TORQUE))
     applied = (builder.AddSystem(ConstantVectorSource(np.zeros(ports.HUMAN_TORQUE_SIZE))).get_output_port()
                if limp_human else human.GetOutputPort(ports.HUMAN_TORQUE))
     builder.Connect(applied, s.GetInputPort(ports.HUMAN_TORQUE))
@@ -197,7 +203,8 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
                for log, (system, port) in LOGGED.items()}
     diagram = builder.Build()
     diagram.set_name("closed_loop")
-    return ClosedLoop(diagram, station, human, prosthesis, loggers, model, gait, prosthesis_gait, meshcat)
+    return ClosedLoop(diagram, station, human, prosthesis, loggers, model, gait, prosthesis_gait, meshcat,
+                      tuple(wiring.setup))
 
 
 @dataclass
@@ -258,11 +265,14 @@ class _FallMonitor:
 
 def simulate(loop: ClosedLoop, duration: float, *, initial_state=None, criteria: FallCriteria = FallCriteria()) -> WalkResult:
     """Run ``loop`` for ``duration`` s from ``initial_state`` (q, v) (default: :func:`gait_state`
-    at the start of rhs), stopping early on a fall."""
+    at the start of rhs), stopping early on a fall; the faults' setup (``ClosedLoop.setup``) is
+    applied to the new context first."""
     q, v = gait_state(loop.model, loop.gait) if initial_state is None else initial_state
     simulator = Simulator(loop.diagram)
     root = simulator.get_mutable_context()
     loop.station.model.plant.SetPositionsAndVelocities(loop.station.plant_context(root), np.concatenate([q, v]))
+    for setup in loop.setup:
+        setup(root)
     monitor = _FallMonitor(loop, criteria)
     simulator.set_monitor(monitor)
     simulator.Initialize()

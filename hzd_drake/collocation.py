@@ -70,7 +70,6 @@ class GaitOptions:
     strike_clearance_m: float = 0.0  # > 0: the other point of a striking sole that far up
     output_epsilon: float = 0.05  # s: output dynamics held at the nodes (``_add_outputs``)
     swing_clearance_m: float = 0.02  # mid-swing height of the swinging sole (``_add_clearance``)
-    toe_strike_speed_mps: float = 0.05  # least downward toe speed at a toe strike (``_add_guard``)
 
     @property
     def nodes(self) -> int:
@@ -430,13 +429,6 @@ class GaitProgram:
         last = self.options.nodes - 1
         if guard.kind == "height":
             self.prog.AddConstraint(self.functions.heights([guard.point]), [0.0], [0.0], dv.q[last])
-            body = self.model.plant.GetFrameByName
-            if any(body(c).body() == body(guard.point).body() for c in dv.contacts):
-                # A toe strike ends a heel rocker: the sole must not land tangentially (the
-                # optimum does, and then a millimetre decides whether the strike happens at all).
-                self.prog.AddConstraint(self.functions.vertical_velocity(guard.point), [-np.inf],
-                                        [-self.options.toe_strike_speed_mps],
-                                        np.concatenate([dv.q[last], dv.v[last]]))
             # A margin: the strike must come from the guard's point, not graze in with the sole
             # flat (the exact model would see the other point touch first).
             sole = self.model.plant.GetFrameByName(guard.point).body().name()

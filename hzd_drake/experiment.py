@@ -171,10 +171,10 @@ class CaseResult:
 
 
 def run_case(subject_number: int, controller: str, gait=None, cycles: int = 8, settle_cycles: int = 1,
-             progress=print) -> CaseResult:
+             progress=print, faults=()) -> CaseResult:
     """Walk reference subject ``subject_number`` with ``controller`` for (settle_cycles + cycles)
     gait periods + a margin (``gait``: default the shipped gait) and analyse the ``cycles`` cycles
-    after the settling ones (module docstring).
+    after the settling ones (module docstring), with ``faults`` (``faults.Fault``) inserted.
 
     Over those cycles: knee/ankle RMSE (rad) of actual vs desired y^d (paper Table I) and vs the
     subject's human-data fits α^H at each sample's stride fraction (:func:`stride_fraction`: time
@@ -182,7 +182,7 @@ def run_case(subject_number: int, controller: str, gait=None, cycles: int = 8, s
     QP fallback ticks and peak |prosthesis torque|. NaN RMSE when no cycle was analysed."""
     gait, label = (load_shipped_gait(subject_number), "shipped gait") if gait is None else (gait, "given gait")
     period = float(sum(gait.duration.values()))
-    loop = build_closed_loop(REFERENCE_SUBJECTS[subject_number], gait, controller)
+    loop = build_closed_loop(REFERENCE_SUBJECTS[subject_number], gait, controller, faults=faults)
     duration = (settle_cycles + cycles + MARGIN_PERIODS) * period
     progress(f"  subject {subject_number}, {LABELS[controller]}: simulating {duration:.2f} s "
              f"({settle_cycles} settling + {cycles} analysed cycles of {period:.3f} s)")
@@ -278,10 +278,15 @@ def table_csv(cases: list[CaseResult]) -> str:
 
 def runs_csv(cases: list[CaseResult]) -> str:
     """Every run's :meth:`CaseResult.row` as CSV."""
+    return records_csv([c.row() for c in cases])
+
+
+def records_csv(records: list[dict]) -> str:
+    """Flat records with the same keys as CSV, one row each (None: an empty cell)."""
     buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, list(cases[0].row()), lineterminator="\n")
+    writer = csv.DictWriter(buffer, list(records[0]), lineterminator="\n")
     writer.writeheader()
-    writer.writerows(c.row() for c in cases)
+    writer.writerows(records)
     return buffer.getvalue()
 
 

@@ -20,6 +20,7 @@ from hzd_drake.gait import Gait
 from hzd_drake.gait_optimization import SolveReport, guess_from_gait, solve
 
 COARSEST_INTERVALS = 2
+SHIPPED_INTERVALS = 8  # the mesh of the shipped gaits, and the command line's default
 
 
 def mesh_sequence(intervals: int) -> list[int]:

@@ -311,16 +311,19 @@ class OptimizedGaitTest(unittest.TestCase):
                 worst = max(worst, float(error.max()))
         self.assertLess(worst, 10.0)
 
-    def test_qp_on_perturbed_gait_states_keeps_dynamics_clf_and_kkt(self):
+    def test_qp_on_perturbed_gait_states_keeps_dynamics_clf_and_kkt_and_a_second_solver_agrees(self):
         control = ProsthesisControl(MODEL, self.gait, "sensor")
+        clarabel = ProsthesisControl(MODEL, self.gait, "sensor", solver="clarabel")
         rng = np.random.default_rng(4)
         for domain, n in self.nodes.items():
             for k in range(0, len(n.t), 4):
                 encoders, imu, *_ = n.sensors(k, MODEL)
                 encoders = encoders + rng.normal(scale=[0.05, 0.05, 0.5, 0.5])
                 imu = imu + rng.normal(scale=[0.02, 0.2, 0.1, 0.1])
+                self.tick(clarabel, domain, k, encoders, imu)
                 command, load_cell, insole = self.tick(control, domain, k, encoders, imu)
                 s, solution, terms = control.last
+                other = clarabel.last[1]
                 qp = control.domains[index(domain)].qp
                 lam = np.zeros(terms.Jh.shape[0])
                 lam[qp.free_rows] = solution.lam
@@ -337,3 +340,4 @@ class OptimizedGaitTest(unittest.TestCase):
                     self.assertLessEqual(v_dot, -clf.rate * clf.V(xi) + solution.zeta + 1e-6 * (1 + abs(v_dot)))
                     self.assertLess(max(stationarity, complementarity), 1e-6)
                     self.assertLess(primal, 1e-8)
+                    np.testing.assert_allclose(other.x[:-1], solution.x[:-1], atol=1e-5 * (1 + np.abs(solution.x[:-1]).max()))
