@@ -9,6 +9,8 @@ z up, moments about −y. A controller built against these names runs unchanged 
 
 from __future__ import annotations
 
+import numpy as np
+
 ENCODERS = "prosthesis_encoders"
 """[θ_pk, θ_pa, θ̇_pk, θ̇_pa]: joint angles (rad) and the drive-reported rates (rad/s)."""
 ENCODERS_SIZE = 4
@@ -41,3 +43,14 @@ HUMAN_TORQUE_SIZE = 4
 
 STATE = "state"
 """Truth (simulation only): the plant's [q; v] in Drake's order."""
+
+
+def domain_index(domain, n: int = len(DOMAIN_NAMES)) -> int:
+    """A ``prosthesis_domain`` / ``true_domain`` input value as an index < ``n``, or −1 when it
+    names none (not one finite integer in range): what controllers check before using it."""
+    values = np.asarray(domain, dtype=float).reshape(-1)
+    if values.size != 1:
+        return -1
+    value = float(values[0])
+    return int(value) if value.is_integer() and 0 <= value < n else -1
+

@@ -212,7 +212,7 @@ class HumanControl:
 
     def tick(self, x, domain, t_in_domain: float, u_prosthesis) -> HumanCommand:
         x = np.asarray(x, float).reshape(-1)
-        index = _index(domain, len(self.domains))
+        index = ports.domain_index(domain, len(self.domains))
         u_p = np.asarray(u_prosthesis, float).reshape(-1)
         ok = (x.size == 2 * self.nq and np.all(np.isfinite(x)) and np.all(np.isfinite(u_p)) and u_p.size == 2
               and np.all(np.abs(x[self.nq:]) <= self.config.max_abs_velocity) and np.isfinite(t_in_domain))
@@ -248,13 +248,6 @@ class HumanControl:
     def _damping(self, x) -> np.ndarray:
         rates = x[self.nq:][self.joints] if x.size == 2 * self.nq else np.zeros(len(self.joints))
         return clamp(-self.config.damping * rates, self.u_max)
-
-
-def _index(domain, n: int) -> int:
-    """The domain input as an index < n, or −1."""
-    d = np.asarray(domain, float).reshape(-1)
-    ok = d.size == 1 and np.isfinite(d[0]) and d[0] == np.round(d[0]) and 0 <= d[0] < n
-    return int(d[0]) if ok else -1
 
 
 class HumanController(LeafSystem):

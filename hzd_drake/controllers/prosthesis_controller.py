@@ -97,7 +97,7 @@ class ProsthesisControl:
         return q, v
 
     def tick(self, t: float, encoders, imu, load_cell, insole, domain, memory: Memory = Memory()) -> Command:
-        index = _domain_index(domain)
+        index = ports.domain_index(domain)
         entry = memory.entry_time if index == memory.domain else float(t)
         memory = Memory(index, entry, memory.faults)
         status, torque, value = self._compute(float(t) - entry, encoders, imu, load_cell, insole, index)
@@ -130,14 +130,6 @@ class ProsthesisControl:
         if not solution.success:
             return Status.QP_FAILED, pd, value
         return Status.OK, solution.u, value
-
-
-def _domain_index(domain) -> int:
-    """The domain input as an index into ``ports.DOMAIN_NAMES``, or −1 if it names none."""
-    x = np.asarray(domain, float).reshape(-1)
-    if x.size != 1 or not np.isfinite(x[0]) or x[0] != np.round(x[0]) or not 0 <= x[0] < len(ports.DOMAIN_NAMES):
-        return -1
-    return int(x[0])
 
 
 # Discrete state layout.
