@@ -86,14 +86,15 @@ class ProsthesisControl:
         self.domains = [DomainController(model, gait, d, mode, self.config, self.u_max, persistent, solver)
                         for d in ports.DOMAIN_NAMES]
         self.last = None  # (OutputState, QpSolution or None) of the last tick, for tests
+        self._q_rows = [model.index(n) for n in ("qbar_pitch", "theta_pk", "theta_pa")]
+        self._v_rows = [model.index(n) for n in ("qbar_x", "qbar_z", "qbar_pitch", "theta_pk", "theta_pa")]
 
     def state(self, encoders, imu) -> tuple[np.ndarray, np.ndarray]:
         """(q̄, q̄̇) from the encoders and the IMU (module docstring)."""
-        m = self.model
-        q, v = np.zeros(m.num_positions), np.zeros(m.num_positions)
-        pitch, knee, ankle = (m.index(n) for n in ("qbar_pitch", "theta_pk", "theta_pa"))
-        q[[pitch, knee, ankle]] = imu[0], encoders[0], encoders[1]
-        v[[m.index("qbar_x"), m.index("qbar_z"), pitch, knee, ankle]] = imu[2], imu[3], imu[1], encoders[2], encoders[3]
+        n = self.model.num_positions
+        q, v = np.zeros(n), np.zeros(n)
+        q[self._q_rows] = imu[0], encoders[0], encoders[1]
+        v[self._v_rows] = imu[2], imu[3], imu[1], encoders[2], encoders[3]
         return q, v
 
     def tick(self, t: float, encoders, imu, load_cell, insole, domain, memory: Memory = Memory()) -> Command:

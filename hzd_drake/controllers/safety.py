@@ -32,9 +32,7 @@ def clamp(u, u_max: np.ndarray) -> np.ndarray:
 
 def within(values, bound) -> bool:
     """All finite and |values| ≤ bound (elementwise bound allowed)."""
-    values = np.asarray(values, dtype=float)
-    with np.errstate(invalid="ignore"):
-        return bool((np.abs(values) <= bound).all())  # NaN compares False
+    return bool((np.abs(np.asarray(values, dtype=float)) <= bound).all())  # NaN compares False
 
 
 class SensorLimits:
