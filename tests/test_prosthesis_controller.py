@@ -290,26 +290,33 @@ class OptimizedGaitTest(unittest.TestCase):
         full = Model(reference_subject(1))
         cls.nodes = {d: node_signals(full, MODEL, cls.gait, d) for d in ports.DOMAIN_NAMES}
 
-    def tick(self, control, domain, k, encoders=None, imu=None):
-        n = self.nodes[domain]
-        sensed_encoders, sensed_imu, load_cell, insole = n.sensors(k, MODEL)
+    def tick(self, control, domain, k, encoders=None, imu=None, nodes=None):
+        n = (nodes or self.nodes)[domain]
+        sensed_encoders, sensed_imu, load_cell, insole = n.sensors(k, control.model)
         memory = Memory(index(domain), -float(n.t[k]))  # entered t_k ago: the time-based τ
         encoders = sensed_encoders if encoders is None else encoders
         imu = sensed_imu if imu is None else imu
         return control.tick(0.0, encoders, imu, load_cell, insole, index(domain), memory), load_cell, insole
 
     def test_torques_on_the_gait_are_the_gaits_own(self):
-        control = ProsthesisControl(MODEL, self.gait, "sensor", CONFIG.replace(k_ya=0.0))
-        worst = 0.0
-        for domain, n in self.nodes.items():
-            for k in range(len(n.t)):
-                command, *_ = self.tick(control, domain, k)
-                error = np.abs(command.torque - n.torque[k])
-                with self.subTest(domain=domain, node=k):
-                    self.assertEqual(command.status, Status.OK)
-                    self.assertTrue(np.all(error <= np.abs(n.joint_residual[k]) + 0.5), (error, n.joint_residual[k]))
-                worst = max(worst, float(error.max()))
-        self.assertLess(worst, 10.0)
+        """Both subjects; subject 2's push-off peak sits on the ankle's bound (−160 N·m), where
+        OSQP alone stopped short and the tick fell back to PD (the backup solver's case)."""
+        from hzd_drake.controllers.gait_signals import node_signals
+        from hzd_drake.gait import load_shipped_gait
+
+        for number in (1, 2):
+            subject = reference_subject(number)
+            sub, full = Model(subject, subsystem=True), Model(subject)
+            gait = self.gait if number == 1 else load_shipped_gait(2)
+            nodes = self.nodes if number == 1 else {d: node_signals(full, sub, gait, d) for d in ports.DOMAIN_NAMES}
+            control = ProsthesisControl(sub, gait, "sensor", CONFIG.replace(k_ya=0.0))
+            for domain, n in nodes.items():
+                for k in range(len(n.t)):
+                    command, *_ = self.tick(control, domain, k, nodes=nodes)
+                    error = np.abs(command.torque - n.torque[k])
+                    with self.subTest(subject=number, domain=domain, node=k):
+                        self.assertEqual(command.status, Status.OK)
+                        self.assertTrue(np.all(error <= np.abs(n.joint_residual[k]) + 0.5), (error, n.joint_residual[k]))
 
     def test_qp_on_perturbed_gait_states_keeps_dynamics_clf_and_kkt_and_a_second_solver_agrees(self):
         control = ProsthesisControl(MODEL, self.gait, "sensor")

@@ -22,7 +22,7 @@ Decision variables Υ = (q̈̄ ∈ ℝ⁵, u_s ∈ ℝ², λ̄_free, ζ):
 One persistent ``MathematicalProgram`` per domain and mode; each tick rewrites the coefficients
 of its three bindings in place (``UpdateCoefficients``), never rebuilding it; ``persistent=False``
 rebuilds it every tick (the benchmark's comparison). Solver: OSQP (warm-started from the last
-solution, polished) or Clarabel, through Drake.
+solution, polished) with Clarabel as its backup when it fails, or Clarabel alone, through Drake.
 """
 
 from __future__ import annotations
@@ -101,6 +101,9 @@ class IdClfQp:
         self.regularization = 2.0 * c.sigma * np.concatenate(
             [np.full(self.nv, c.w_qdd), np.full(self.nu, c.w_u), np.full(self.nl, c.w_lambda), [c.w_zeta]])
         self.solver, self.options = make_solver(solver or config.solver)
+        # OSQP (first-order) can stop short when a torque bound is active: measured on subject 2's
+        # gait at the push-off peak (−160 N·m); the interior-point Clarabel then still solves it.
+        self.backup = ClarabelSolver() if isinstance(self.solver, OsqpSolver) else None
         self.x_prev = np.zeros(self.n)
         if persistent:
             self._build()
@@ -152,6 +155,8 @@ class IdClfQp:
         self.dynamics.evaluator().UpdateCoefficients(data.A_eq, data.b_eq)
         self.clf.evaluator().UpdateCoefficients(data.A_in, [-np.inf], data.b_in)
         result = self.solver.Solve(self.prog, self.x_prev, self.options)
+        if not result.is_success() and self.backup is not None:
+            result = self.backup.Solve(self.prog)
         x = np.asarray(result.GetSolution(), dtype=float)
         success = bool(result.is_success()) and x.shape == (self.n,) and bool(np.all(np.isfinite(x)))
         if not success:
