@@ -57,7 +57,7 @@ def assert_safe(test, command):
 class _FailingSolver:
     """Stands in for OSQP: every solve fails."""
 
-    def Solve(self, prog, initial_guess, options):  # noqa: N802 (Drake's name)
+    def Solve(self, prog, initial_guess=None, options=None):  # noqa: N802 (Drake's name)
         return MathematicalProgramResult()
 
 
@@ -72,13 +72,22 @@ class FallbackTest(unittest.TestCase):
         control = ProsthesisControl(MODEL, GAIT, "sensor")
         pd = CONTROLS["pd"].tick(T, ENCODERS + 0.3, IMU, GOOD["load_cell"], GOOD["insole"], RHL, Memory(RHL, 0.0, 0))
         for d in control.domains:
-            d.qp.solver = _FailingSolver()
+            d.qp.solver = d.qp.backup = _FailingSolver()
         command = control.tick(T, ENCODERS + 0.3, IMU, GOOD["load_cell"], GOOD["insole"], RHL, Memory(RHL, 0.0, 4))
         self.assertEqual(command.status, Status.QP_FAILED)
         self.assertEqual(command.memory.faults, 5)
         np.testing.assert_allclose(command.torque, pd.torque)
         # A failure is not used as the next warm start.
         self.assertTrue(np.all(control.domains[RHL].qp.x_prev == 0.0))
+
+    def test_a_failed_osqp_solve_is_retried_with_clarabel(self):
+        control = ProsthesisControl(MODEL, GAIT, "sensor")
+        reference = ProsthesisControl(MODEL, GAIT, "sensor", solver="clarabel")
+        control.domains[RHL].qp.solver = _FailingSolver()
+        args = (T, ENCODERS + 0.3, IMU, GOOD["load_cell"], GOOD["insole"], RHL, Memory(RHL, 0.0, 0))
+        command, expected = control.tick(*args), reference.tick(*args)
+        self.assertEqual(command.status, Status.OK)
+        np.testing.assert_allclose(command.torque, expected.torque, atol=1e-6)
 
     def test_bad_forces_fall_back_to_pd_in_the_sensor_mode_only(self):
         for mode, expected in (("sensor", Status.BAD_FORCE), ("no-sensor", Status.OK), ("pd", Status.OK)):
