@@ -280,6 +280,12 @@ def cmd_robustness(args) -> None:
     _print_result(args, {"rows": [run.row() for run in runs], "files": [str(f) for f in files]}, lines)
 
 
+def _total_iterations(stages) -> int | None:
+    """Solver iterations over all mesh stages (None if a solver did not report them)."""
+    counts = [st.report.iterations for st in stages]
+    return None if None in counts else sum(counts)
+
+
 def cmd_bench(args) -> None:
     """The benchmarks side by side (DESIGN §6): cold gait solves, controller tick times, the
     closed loop's realtime factor. Measured here, never in timed unit tests."""
@@ -289,6 +295,7 @@ def cmd_bench(args) -> None:
     from hzd_drake.closed_loop import build_closed_loop, simulate
     from hzd_drake.collocation import GaitOptions
     from hzd_drake.controllers.bench import tick_benchmark
+    from hzd_drake.gait import load_shipped_gait
     from hzd_drake.optimize import SHIPPED_INTERVALS, optimize
     from hzd_drake.subject import REFERENCE_SUBJECTS
 
@@ -301,6 +308,7 @@ def cmd_bench(args) -> None:
                                         solver, progress=lambda line: None)
                 result["trajopt"].setdefault(subject.name, {})[solver] = {
                     "solve_time_s": gait.solve_time_s, "success": stages[-1].report.success,
+                    "iterations": _total_iterations(stages),
                     "stages": [{"intervals": st.intervals, "solve_time_s": st.report.solve_time_s,
                                 "iterations": st.report.iterations} for st in stages],
                     "max_constraint_violation": gait.max_constraint_violation}
@@ -312,20 +320,11 @@ def cmd_bench(args) -> None:
         "rebuilt_median": float(np.median([d["rebuilt_median"] for d in ticks.values()])),
         "per_domain": ticks,
     }
-    subject = REFERENCE_SUBJECTS[1]
-    from hzd_drake.gait import GaitFileError, load_shipped_gait
-
-    try:
-        gait, label = load_shipped_gait(1), "shipped HZD gait"
-    except GaitFileError:
-        from hzd_drake.controllers.gait import human_data_gait
-
-        gait, label = human_data_gait(subject, hd.subject_data(1)), "human-data gait (no shipped HZD gait yet)"
+    subject, gait = REFERENCE_SUBJECTS[1], load_shipped_gait(1)
     for mode in ("sensor", "no-sensor", "pd"):
         print(f"closed loop, {mode} ...", flush=True)
         run = simulate(build_closed_loop(subject, gait, mode), args.duration)
         result["realtime_factor"][mode] = run.realtime_factor
-    result["realtime_factor_gait"] = label
     lines = [f"{name}: {json.dumps(value)}" for name, value in result.items() if name != "controller_tick_ms"]
     lines.append("controller tick (ms): median {median:.3f}, p99 {p99:.3f}, rebuilt median {rebuilt_median:.3f}"
                  .format(**result["controller_tick_ms"]))

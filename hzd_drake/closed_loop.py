@@ -163,16 +163,15 @@ class ClosedLoop:
 def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v_hip: float | None = 0.0,
                       human_config: HumanControllerConfig | None = None, station_config=None,
                       prosthesis_config=None, meshcat=None, limp_human: bool = False,
-                      hardware_stub: bool = False, start_domain: str = "rhs", faults=()) -> ClosedLoop:
+                      hardware_stub: bool = False, faults=()) -> ClosedLoop:
     """Station + prosthesis controller (``controller`` mode) + human controller (module docstring).
     ``limp_human`` feeds zero human torque to the plant (the controller still runs and is logged):
     a walker that must fall, for checking the fall detector. ``hardware_stub`` puts the AMPRO3
     hardware station between the controller and the simulated station, which then runs as the
-    device emulator behind in-process LCM (``hardware``): the controller sees only LCM.
-    ``start_domain`` seeds both domain trackers (the domain of the initial state). ``faults``
+    device emulator behind in-process LCM (``hardware``): the controller sees only LCM. ``faults``
     (``faults.Fault``s) are spliced between the station and the prosthesis controller, in order."""
     builder = DiagramBuilder()
-    station = make_station(subject, station_config, initial_domain=start_domain, meshcat=meshcat)
+    station = make_station(subject, station_config, initial_domain="rhs", meshcat=meshcat)
     if hardware_stub:
         lcm = DrakeLcm("memq://")
         s = builder.AddNamedSystem("device", make_device_emulator(station, lcm))

@@ -6,9 +6,10 @@ in rts; impulses Λ at each strike. One NLP concept per method, as in TROPIC.
 
 Collocation: Hermite–Simpson, separated form (2K+1 nodes per domain, K intervals), with the
 dynamics imposed implicitly at every node (D q̈ + H = B u + J_hᵀλ with q̈ and λ as variables,
-no D⁻¹). Why: it is 4th-order accurate in the states, so a coarse mesh (K = 3) already gives a
-gait that the exact hybrid model reproduces closely — which matters because the gait is then
-*verified* by re-simulation — and Simpson's rule is its own consistent quadrature for the cost.
+no D⁻¹). Why: it is 4th-order accurate in the states, so a mesh of 8 intervals per domain gives a
+gait whose single-support domains the exact hybrid model reproduces (|Δq̇| ≤ 0.13 at the next
+guard; docs/findings.md) — which matters because the gait is then *verified* by re-simulation —
+and Simpson's rule is its own consistent quadrature for the cost.
 
 Constraints, and why this set is square per node (so the NLP has no redundant rows):
 dynamics (11) and Hermite–Simpson defects (22) at every node; the holonomic constraint of the
@@ -306,8 +307,9 @@ class GaitProgram:
             def held(Z, k=k):
                 q, v, a, al, par = unpack(Z)
                 s, sd, sdd = self.phase_terms(dv, k, q, v, a, par)
-                y, yd = S @ q - bernstein(al, s), S @ v - bernstein(al, s, 1) * sd
-                ydd = S @ a - bernstein(al, s, 2) * sd**2 - bernstein(al, s, 1) * sdd
+                slope = bernstein(al, s, 1)
+                y, yd = S @ q - bernstein(al, s), S @ v - slope * sd
+                ydd = S @ a - bernstein(al, s, 2) * sd**2 - slope * sdd
                 return ydd + kd * yd + kp * y
 
             variables = np.concatenate([dv.q[k], dv.v[k], dv.a[k], alpha.ravel(), params])

@@ -169,35 +169,19 @@ def max_violation(program: GaitProgram, x: np.ndarray) -> float:
     return worst
 
 
-def _checkpoint(program: GaitProgram, path, every_s: float):
-    """A visualization callback that saves the solver's latest iterate every ``every_s`` s, so
-    a long or interrupted solve leaves a warm start behind."""
-    last = [time.perf_counter()]
-
-    def save(x):
-        if time.perf_counter() - last[0] > every_s:
-            np.save(path, x)
-            last[0] = time.perf_counter()
-
-    program.prog.AddVisualizationCallback(save, program.prog.decision_variables())
-
-
 def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 3000, tolerance: float = 1e-6,
-          optimality_tolerance: float = 1e-3, verbose: bool = False, initial_guess=None,
-          checkpoint=None) -> SolveReport:
+          optimality_tolerance: float = 1e-3, verbose: bool = False, initial_guess=None) -> SolveReport:
     """Solve from ``initial_guess`` (a seed dict, or a decision vector; default: the human-data
     seed) with IPOPT or SNOPT. ``tolerance`` bounds the constraint violation, which is what
     makes the result a gait; ``optimality_tolerance`` the (scaled) KKT error — loose, because
     with the limited-memory Hessian Drake gives IPOPT the last digits of optimality cost far
-    more iterations than they are worth. ``checkpoint``: a .npy path for the latest iterate."""
+    more iterations than they are worth."""
     if solver not in SOLVERS:
         raise ValueError(f"solver must be one of {sorted(SOLVERS)}, got {solver!r}")
     if isinstance(initial_guess, np.ndarray):
         program.prog.SetInitialGuessForAllVariables(initial_guess)
     else:
         set_initial_guess(program, initial_guess or seed(program))
-    if checkpoint is not None:
-        _checkpoint(program, checkpoint, every_s=10.0)
     engine = SOLVERS[solver]()
     if not engine.available():
         raise RuntimeError(f"{solver} is not available in this Drake build")

@@ -129,9 +129,9 @@ class HybridModel(LeafSystem):
 
 
 def make_simulator(diagram, *, accuracy: float = 1e-6, witness_accuracy: float = 1e-9, max_step: float = 1e-2) -> Simulator:
-    """A simulator with an error-controlled RK5 integrator of target ``accuracy``: on the
-    closed-loop walk it reaches the same state as RK3 (to 1e-7) 4.5× faster, and as RK3 at
-    100× tighter accuracy — the dynamics are smooth within a domain, where high order pays.
+    """A simulator with an error-controlled RK5 integrator of target ``accuracy``: through two
+    domains of the closed-loop walk, RK5 at 1e-8 ends within 1e-7 of RK3 at 1e-8 in a quarter of
+    the time (7.7 s against 34 s) — the dynamics are smooth within a domain, where high order pays.
 
     ``context.SetAccuracy(witness_accuracy)`` is required: Drake's witness isolation reads the
     context accuracy (not the integrator's) and refuses to run without it; it isolates a guard

@@ -185,7 +185,7 @@ def test_optimize_refuses_bad_human_data_before_solving(capsys, tmp_path, csv_co
     columns = copy.deepcopy(csv_columns)
     change(columns)
     (tmp_path / "walk.csv").write_text(csv_text(columns))
-    with mock.patch("hzd_drake.gait_optimization.solve") as solve:
+    with mock.patch("hzd_drake.optimize.solve") as solve:
         assert_refused(capsys, message, "optimize", "--human-data", tmp_path / "walk.csv", "--out", tmp_path / "g.json")
     solve.assert_not_called()
     assert files_under(tmp_path) == ["walk.csv"]
@@ -332,7 +332,7 @@ def test_commands_refuse_a_missing_gait_file(capsys, tmp_path):
 
 def test_optimize_refuses_a_bad_warm_start_before_solving(capsys, tmp_path, bad_gait):
     out = tmp_path / "out" / "gait.json"
-    with mock.patch("hzd_drake.gait_optimization.solve") as solve:
+    with mock.patch("hzd_drake.optimize.solve") as solve:
         assert_refused(capsys, "truncated.json is not valid JSON", "optimize", "--warm-start", bad_gait("truncated"),
                        "--intervals", "1", "--out", out)
     solve.assert_not_called()
@@ -445,7 +445,7 @@ def test_shipped_configs_pass_the_checks():
 ])
 def test_numeric_arguments(capsys, tmp_path, args, message):
     out = ["--out", tmp_path / "g.json"] if args[0] == "optimize" else []
-    with mock.patch("hzd_drake.gait_optimization.solve") as solve:
+    with mock.patch("hzd_drake.optimize.solve") as solve:
         assert_refused(capsys, message, *args, *out, "--json")
     solve.assert_not_called()
     assert files_under(tmp_path) == []
@@ -468,7 +468,7 @@ def a_file(tmp_path) -> Path:
 ])
 def test_unwritable_output_is_refused_before_any_work(capsys, tmp_path, a_file, command, flag, target, message):
     names = {"file": a_file, "tmp": tmp_path}
-    with mock.patch("hzd_drake.gait_optimization.solve") as solve, \
+    with mock.patch("hzd_drake.optimize.solve") as solve, \
             mock.patch("hzd_drake.closed_loop.build_closed_loop") as build:
         err = assert_refused(capsys, message.format(**names), command, flag, target.format(**names))
     assert f"{flag} {target.format(**names)}" in err

@@ -72,7 +72,7 @@ class FallbackTest(unittest.TestCase):
         control = ProsthesisControl(MODEL, GAIT, "sensor")
         pd = CONTROLS["pd"].tick(T, ENCODERS + 0.3, IMU, GOOD["load_cell"], GOOD["insole"], RHL, Memory(RHL, 0.0, 0))
         for d in control.domains:
-            d.qp.solver = d.qp.backup = _FailingSolver()
+            d.qp.solvers = [(_FailingSolver(), None), (_FailingSolver(), None)]
         command = control.tick(T, ENCODERS + 0.3, IMU, GOOD["load_cell"], GOOD["insole"], RHL, Memory(RHL, 0.0, 4))
         self.assertEqual(command.status, Status.QP_FAILED)
         self.assertEqual(command.memory.faults, 5)
@@ -83,7 +83,8 @@ class FallbackTest(unittest.TestCase):
     def test_a_failed_osqp_solve_is_retried_with_clarabel(self):
         control = ProsthesisControl(MODEL, GAIT, "sensor")
         reference = ProsthesisControl(MODEL, GAIT, "sensor", solver="clarabel")
-        control.domains[RHL].qp.solver = _FailingSolver()
+        qp = control.domains[RHL].qp
+        qp.solvers = [(_FailingSolver(), None)] + qp.solvers[1:]
         args = (T, ENCODERS + 0.3, IMU, GOOD["load_cell"], GOOD["insole"], RHL, Memory(RHL, 0.0, 0))
         command, expected = control.tick(*args), reference.tick(*args)
         self.assertEqual(command.status, Status.OK)

@@ -268,9 +268,6 @@ class DrakeSystemTest(unittest.TestCase):
         self.assertLess(later.clf_value, 1e-20)
 
 
-if __name__ == "__main__":
-    unittest.main()
-
 
 class OptimizedGaitTest(unittest.TestCase):
     """On the shipped optimized gait's nodes, with the signals the prosthesis would sense there
@@ -348,3 +345,7 @@ class OptimizedGaitTest(unittest.TestCase):
                     self.assertLess(max(stationarity, complementarity), 1e-6)
                     self.assertLess(primal, 1e-8)
                     np.testing.assert_allclose(other.x[:-1], solution.x[:-1], atol=1e-5 * (1 + np.abs(solution.x[:-1]).max()))
+
+
+if __name__ == "__main__":
+    unittest.main()

@@ -1,7 +1,6 @@
 """What the prosthesis would sense and command along an optimized gait (paper §II eqs. (2)–(3),
-§IV): at every collocation node, the subsystem state (q̄, q̄̇, q̄̈) of the socket frame and the
-prosthesis joints, the socket wrench F_f, the insole reading, the prosthesis torques and the
-phase τ.
+§IV): at every collocation node, the subsystem state (q̄, q̄̇) of the socket frame and the
+prosthesis joints, the socket wrench F_f, the insole reading and the prosthesis torques.
 
 F_f comes from the base rows of eq. (2), D̄_B q̄̈ + H̄_B = J̄_f,Bᵀ F_f + J̄_h,Bᵀ λ̄ (the torques act
 on the joint rows only), with the gait's own accelerations and ground forces: it is the wrench
@@ -9,8 +8,8 @@ that makes the prosthesis below the load cell move as the full-model gait moves 
 rows are then a check, not an input: their residual measures how far the subsystem model (shoe
 spring and sole folded into the foot) is from the full model.
 
-Use: exact sensor signals for tests and benchmarks on the gait's own states (issue: on the
-zero dynamics the ID-CLF-QP's torques are the gait's).
+Use: exact sensor signals for tests and benchmarks on the gait's own states (on the zero
+dynamics the ID-CLF-QP's torques are the gait's).
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable
 
 from hzd_drake.controllers.bench import sensor_vectors
-from hzd_drake.controllers.gait import controller_outputs, prosthesis_contacts
+from hzd_drake.controllers.gait import prosthesis_contacts
 from hzd_drake.controllers.subsystem import ContactSet
 from hzd_drake.model import PROSTHESIS_ACTUATORS, Model
 
@@ -33,11 +32,9 @@ class NodeSignals:
     """One domain's nodes (rows), as the prosthesis sees them."""
 
     domain: str
-    tau: np.ndarray  # (N,)
     t: np.ndarray  # (N,) time since the domain's entry
     q: np.ndarray  # (N, 5) subsystem coordinates
     v: np.ndarray
-    a: np.ndarray
     load_cell: np.ndarray  # (N, 3) F_f
     insole: np.ndarray  # (N, 2) (F_gz, M_gy)
     torque: np.ndarray  # (N, 2) the gait's prosthesis torques
@@ -85,20 +82,18 @@ def node_signals(full: Model, sub: Model, gait, domain: str) -> NodeSignals:
     kinematics = SocketKinematics(full, sub)
     contacts = ContactSet(sub, prosthesis_contacts(domain))
     rows = [i for i, (point, _) in enumerate(trajectory.lambda_rows) if point in contacts.contacts]
-    outputs = controller_outputs(full, gait, domain, saturate=False)
     actuators = [list(gait.actuators).index(a) for a in PROSTHESIS_ACTUATORS]
     B = sub.actuation_matrix()
-    columns = {name: [] for name in ("tau", "q", "v", "a", "load_cell", "insole", "residual")}
+    columns = {name: [] for name in ("q", "v", "load_cell", "insole", "residual")}
     for k in range(len(trajectory.t)):
         q, v, a = kinematics(trajectory.q[k], trajectory.v[k], trajectory.a[k])
         terms = contacts.terms(sub, q, v)
         lam = trajectory.lam[k][rows]
         generalized = terms.D @ a + terms.H - B @ trajectory.u[k, actuators] - terms.Jh.T @ lam
         F_f = np.linalg.solve(terms.Jf[:, :3].T, generalized[:3])
-        values = (outputs.evaluate(trajectory.q[k], trajectory.v[k], trajectory.t[k]).tau, q, v, a, F_f,
-                  contacts.insole(lam[contacts.z_rows]), generalized[3:])
+        values = (q, v, F_f, contacts.insole(lam[contacts.z_rows]), generalized[3:])
         for name, value in zip(columns, values):
             columns[name].append(value)
     c = {name: np.array(value) for name, value in columns.items()}
-    return NodeSignals(domain, c["tau"], np.asarray(trajectory.t), c["q"], c["v"], c["a"], c["load_cell"],
-                       c["insole"], trajectory.u[:, actuators], c["residual"])
+    return NodeSignals(domain, np.asarray(trajectory.t), c["q"], c["v"], c["load_cell"], c["insole"],
+                       trajectory.u[:, actuators], c["residual"])

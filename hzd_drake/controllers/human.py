@@ -48,11 +48,11 @@ STANCE_HIP = {"rhs": "theta_rh", "rts": "theta_rh", "rhl": "theta_rh",
 """The hip whose output the torso pitch replaces (module docstring)."""
 
 
-def human_task(domain: str, torso: bool = True) -> tuple[str, ...]:
+def human_task(domain: str) -> tuple[str, ...]:
     """The four outputs the human controller drives in ``domain``: the human joint outputs of
-    §III, with the stance hip replaced by the torso pitch if ``torso`` (module docstring)."""
+    §III with the stance hip replaced by the torso pitch (module docstring)."""
     human = output_names(domain)[1][:len(HUMAN_ACTUATORS)]
-    return tuple(TORSO if torso and name == STANCE_HIP[domain] else name for name in human)
+    return tuple(TORSO if name == STANCE_HIP[domain] else name for name in human)
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,7 @@ class HumanControllerConfig:
     rate_hz: float = 1000.0
     k_p: float = 400.0  # ÿ = −k_p y − k_d ẏ: critically damped at 20 rad/s
     k_d: float = 40.0
-    torso_pitch: float | None = 0.0  # desired q_pitch, rad (upright); None: the gait's own stance hip
+    torso_pitch: float = 0.0  # desired q_pitch, rad (upright)
     contact_weight: float = 1.0e4  # soft λ_z ≥ 0 and friction, per N² of violation
     regularization: float = 1.0e-8  # on u_h in the QP, keeps it strictly convex
     friction: float = FRICTION_COEFFICIENT
@@ -150,22 +150,20 @@ class _Domain:
     def __init__(self, model: Model, gait, name: str, contacts, config: HumanControllerConfig, u_max):
         self.name, self.contacts = name, tuple(contacts)
         self.outputs = controller_outputs(model, gait, name)
-        task = human_task(name, torso=config.torso_pitch is not None)
+        task = human_task(name)
         names = self.outputs.names[1]
         self.rows = [names.index(n) for n in task if n != TORSO]  # y₂ rows kept, in task order
-        self.torso_at = task.index(TORSO) if TORSO in task else None
+        self.torso_at = task.index(TORSO)
         self.torso = model.index(TORSO)
         self.limits = _ContactLimits(model, contacts, config.friction)
         self.qp = _DomainQp(len(HUMAN_ACTUATORS), self.limits.C.shape[0], u_max, config)
 
-    def task(self, q, v, t_in_domain: float, torso_pitch: float | None) -> TaskState:
+    def task(self, q, v, t_in_domain: float, torso_pitch: float) -> TaskState:
         s = self.outputs.evaluate(q, v, t_in_domain)
-        y, ydot = list(s.y2[self.rows]), list(s.y2_dot[self.rows])
-        J, drift = list(s.J2[self.rows]), list(s.drift2[self.rows])
-        if self.torso_at is None:
-            return TaskState(np.array(y), np.array(ydot), np.array(J), np.array(drift))
         e = np.zeros(q.size)
         e[self.torso] = 1.0
+        y, ydot = list(s.y2[self.rows]), list(s.y2_dot[self.rows])
+        J, drift = list(s.J2[self.rows]), list(s.drift2[self.rows])
         y.insert(self.torso_at, q[self.torso] - torso_pitch)
         ydot.insert(self.torso_at, v[self.torso])
         J.insert(self.torso_at, e)

@@ -100,10 +100,11 @@ class IdClfQp:
         c = config
         self.regularization = 2.0 * c.sigma * np.concatenate(
             [np.full(self.nv, c.w_qdd), np.full(self.nu, c.w_u), np.full(self.nl, c.w_lambda), [c.w_zeta]])
-        self.solver, self.options = make_solver(solver or config.solver)
-        # OSQP (first-order) can stop short when a torque bound is active: measured on subject 2's
-        # gait at the push-off peak (−160 N·m); the interior-point Clarabel then still solves it.
-        self.backup = ClarabelSolver() if isinstance(self.solver, OsqpSolver) else None
+        # Tried in order. OSQP (first-order) can stop short when a torque bound is active, as on
+        # subject 2's gait at the push-off peak (−160 N·m); the interior-point Clarabel then still
+        # solves it.
+        name = solver or config.solver
+        self.solvers = [make_solver(n) for n in ((name, "clarabel") if name == "osqp" else (name,))]
         self.x_prev = np.zeros(self.n)
         if persistent:
             self._build()
@@ -122,9 +123,9 @@ class IdClfQp:
         """Eq. (ID-CLF-QP+Ff+Fg) at one tick as matrices (``outputs``: an ``OutputState``)."""
         nv = self.nv
         w = self.config.holonomic_weight
-        Jc = np.vstack([outputs.J, w * terms.Jh])
-        target = np.concatenate([nu_pd, np.zeros(terms.Jh.shape[0])]) - np.concatenate(
-            [outputs.Jdot_v, w * terms.Jh_dot_v])
+        J, Jdot_v = outputs.J, outputs.Jdot_v  # stacked on each access: once per tick
+        Jc = np.vstack([J, w * terms.Jh])
+        target = np.concatenate([nu_pd, np.zeros(terms.Jh.shape[0])]) - np.concatenate([Jdot_v, w * terms.Jh_dot_v])
         hessian = np.diag(self.regularization)
         hessian[:nv, :nv] += 2.0 * Jc.T @ Jc
         gradient = np.zeros(self.n)
@@ -142,9 +143,9 @@ class IdClfQp:
         xi = clf.xi(outputs.y1, outputs.y2, outputs.y2_dot)
         lgv = clf.LgV(xi)
         A_in = np.zeros((1, self.n))
-        A_in[0, :nv] = lgv @ outputs.J
+        A_in[0, :nv] = lgv @ J
         A_in[0, -1] = -1.0
-        b_in = np.array([-clf.rate * clf.V(xi) - clf.LfV(xi) - lgv @ outputs.Jdot_v])
+        b_in = np.array([-clf.rate * clf.V(xi) - clf.LfV(xi) - lgv @ Jdot_v])
         return QpData(hessian, gradient, A_eq, b_eq, A_in, b_in, self.lower, self.upper)
 
     def solve(self, terms, outputs, clf, nu_pd, F_f=None, insole=None) -> QpSolution:
@@ -154,11 +155,12 @@ class IdClfQp:
         self.cost.evaluator().UpdateCoefficients(data.hessian, data.gradient, 0.0, is_convex=True)
         self.dynamics.evaluator().UpdateCoefficients(data.A_eq, data.b_eq)
         self.clf.evaluator().UpdateCoefficients(data.A_in, [-np.inf], data.b_in)
-        result = self.solver.Solve(self.prog, self.x_prev, self.options)
-        if not result.is_success() and self.backup is not None:
-            result = self.backup.Solve(self.prog)
-        x = np.asarray(result.GetSolution(), dtype=float)
-        success = bool(result.is_success()) and x.shape == (self.n,) and bool(np.all(np.isfinite(x)))
+        for solver, options in self.solvers:
+            result = solver.Solve(self.prog, self.x_prev, options)
+            x = np.asarray(result.GetSolution(), dtype=float)
+            success = bool(result.is_success()) and x.shape == (self.n,) and bool(np.all(np.isfinite(x)))
+            if success:
+                break
         if not success:
             x = np.full(self.n, np.nan)
         self.x_prev = x if success else np.zeros(self.n)  # never warm-start from a failure

@@ -40,8 +40,8 @@ from hzd_drake.model import Model
 
 @dataclass(frozen=True)
 class OutputZeroingGains:
-    """ε of the gains (module docstring); ε = 0.05 s: 20 rad/s, four times faster than the
-    fastest domain (rhs, ~0.13 s) lasts, so the outputs settle within a domain."""
+    """ε of the gains (module docstring); ε = 0.05 s: 20 rad/s, a time constant 2.6 times
+    shorter than the shortest domain (rhs, ~0.13 s), so the outputs settle within a domain."""
 
     epsilon: float = 0.05
 

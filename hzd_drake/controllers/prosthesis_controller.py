@@ -100,7 +100,6 @@ class ProsthesisControl:
     def tick(self, t: float, encoders, imu, load_cell, insole, domain, memory: Memory = Memory()) -> Command:
         index = ports.domain_index(domain)
         entry = memory.entry_time if index == memory.domain else float(t)
-        memory = Memory(index, entry, memory.faults)
         status, torque, value = self._compute(float(t) - entry, encoders, imu, load_cell, insole, index)
         faults = memory.faults + (status != Status.OK)
         return Command(clamp(torque, self.u_max), status, value, Memory(index, entry, faults))
@@ -119,17 +118,20 @@ class ProsthesisControl:
         if not (np.all(np.isfinite(xi)) and np.all(np.isfinite(s.J)) and np.all(np.isfinite(s.Jdot_v))):
             return Status.BAD_OUTPUT, damping_torque(self.config, encoders, self.u_max), np.nan
         value = d.clf.V(xi)
-        pd = output_pd(s, d.A_joints, self.config, self.u_max)
+
+        def pd():  # the PD law, and the fallback of the QP modes (only computed when used)
+            return output_pd(s, d.A_joints, self.config, self.u_max)
+
         if d.qp is None:
-            return Status.OK, pd, value
+            return Status.OK, pd(), value
         if self.mode == "sensor" and not self.limits.forces_ok(load_cell, insole):
-            return Status.BAD_FORCE, pd, value
+            return Status.BAD_FORCE, pd(), value
         terms = d.contacts.terms(self.model, q, v)
         solution = d.qp.solve(terms, s, d.clf, d.nu_pd(s, self.config), np.asarray(load_cell, float),
                               np.asarray(insole, float))
         self.last = (s, solution, terms)
         if not solution.success:
-            return Status.QP_FAILED, pd, value
+            return Status.QP_FAILED, pd(), value
         return Status.OK, solution.u, value
 
 
