@@ -9,9 +9,9 @@ The pace (v^d_hip). The paper sets v^d_hip,rts = 0 on the device "to allow the h
 the velocity of their stance progression" (§V). Here the same: the prosthesis controller gets a
 copy of the gait whose v^d_hip,rts is ``prosthesis_v_hip`` (default 0, the paper's setting;
 ``None`` keeps the gait's value). The pace is then set by the human side only: the human
-controller has no velocity output, its outputs follow the state-based phase (rhs–lhs) — so the
-speed comes from the walker's momentum and the torso/stance-hip output — and the clock of the
-time-based phase (lts, lhl), which the human controller runs at the gait's duration.
+controller has no velocity output; its outputs follow the state-based phase of rts and rhl — so
+there the speed comes from the walker's momentum and the torso/stance-hip output — and the clock
+of the time-based phases (rhs, lhs, lts, lhl), which it runs at the gait's durations.
 
 Initial state: the gait's state at the start of rhs. A gait that carries collocation node states
 (``gait.states[domain]["q"][k]``, ``["v"][k]``, the layout of ``gait_optimization.seed``) is

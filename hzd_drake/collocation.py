@@ -49,6 +49,7 @@ from hzd_drake.phase import PROSTHESIS_ANGLES, STATE_PHASE_DOMAINS, AngleMap, de
 from hzd_drake.subject import Subject
 
 U_SCALE, F_SCALE, IMPULSE_SCALE = 100.0, 1000.0, 10.0
+GRAVITY = 9.81  # m/s², the URDF's (Drake's default gravity field)
 SOLE_OF_SPRING = {"right_ground_spring": "right_sole", "left_ground_spring": "left_sole"}
 SPRING_COORDINATE = {"right_ground_spring": "q_rs", "left_ground_spring": "q_ls"}
 
@@ -68,7 +69,9 @@ class GaitOptions:
     min_phase_span_fraction: float = 0.5  # of the human data's span: keeps ∂τ/∂δ bounded …
     min_phase_span: float = 0.03  # … and at least this (rad or m), where the data's is not positive
     alpha_weight: float = 0.01  # on Σ((α − α^H)/σ_θ)²: the nodes leave some α directions free
-    strike_clearance_m: float = 0.0  # > 0: the other point of a striking sole that far up
+    strike_speed_mps: float = 0.0  # a striking point lands at least this fast (``_add_guard``)
+    lift_force_fraction: float = 0.0  # × body weight: a lifting contact's load margin (``_add_guard``)
+    min_normal_force_fraction: float = 0.0  # × body weight: every other contact's (``_add_contact_forces``)
     output_epsilon: float = 0.05  # s: output dynamics held at the nodes (``_add_outputs``)
     swing_clearance_m: float = 0.02  # mid-swing height of the swinging sole (``_add_clearance``)
 
@@ -390,9 +393,18 @@ class GaitProgram:
                 self.prog.AddLinearConstraint(coeffs[None, :], [0.0], [np.inf], np.concatenate([forces[xs], forces[zs]]))
 
     def _add_contact_forces(self, dv: DomainVariables) -> None:
+        """Friction cones, and every contact point loaded with at least f·m·g at every node
+        (f = ``min_normal_force_fraction``) but the one a force guard lifts (``_add_guard``).
+        Why: the optimum otherwise lets a point's load dip to a few newtons mid-domain (the
+        struck heel 60 ms into rhs), and on compliant ground the point then lifts off."""
         rows = self._contact_rows(dv)
         for k in range(self.options.nodes):
             self._add_cone(dv.lam[k, : len(rows)], rows)
+        guard = self.system.outgoing(dv.name).guard
+        lifting = guard.point if guard.kind != "height" else None
+        loaded = [i for i, (point, axis) in enumerate(rows) if axis == "z" and point != lifting]
+        floor = self.options.min_normal_force_fraction * self.model.total_mass() * GRAVITY / F_SCALE
+        self.prog.AddBoundingBoxConstraint(floor, np.inf, dv.lam[:, loaded])
 
     def _add_clearance(self, dv: DomainVariables) -> None:
         """Every point not in contact stays above the ground, and the points of a swinging sole
@@ -425,22 +437,27 @@ class GaitProgram:
         return 0 if (soles - on) & before else 1
 
     def _add_guard(self, dv: DomainVariables) -> None:
-        """The domain ends on its guard: the striking point's height or the lifting contact's
-        normal force is zero at the last node."""
+        """The domain ends on its guard, crossing it: the striking point's height is zero at the
+        last node and it moves down at ``strike_speed_mps`` or faster; or the lifting contact's
+        normal force is zero at the last node and stays above the falling margin
+        f·m·g·(1 − s) before it (f = ``lift_force_fraction``, s the node's place in the domain).
+        Why: left to itself the optimum lands the toe tangentially (no impact loss) and lets the
+        heel's load dip to ~10 N mid-domain, so on the exact hybrid model the smallest error
+        either misses the toe strike (the domain runs on past its Bézier and diverges) or lifts
+        the heel half a domain early (docs/findings.md §3)."""
         guard = self.system.outgoing(dv.name).guard
         last = self.options.nodes - 1
         if guard.kind == "height":
             self.prog.AddConstraint(self.functions.heights([guard.point]), [0.0], [0.0], dv.q[last])
-            # A margin: the strike must come from the guard's point, not graze in with the sole
-            # flat (the exact model would see the other point touch first).
-            sole = self.model.plant.GetFrameByName(guard.point).body().name()
-            others = [p for p in CONTACT_POINTS if p != guard.point and p not in dv.contacts
-                      and self.model.plant.GetFrameByName(p).body().name() == sole]
-            if others and self.options.strike_clearance_m > 0:
-                self.prog.AddConstraint(self.functions.heights(others), np.full(len(others), self.options.strike_clearance_m),
-                                        np.full(len(others), np.inf), dv.q[last])
-        else:
-            self.prog.AddBoundingBoxConstraint(0.0, 0.0, dv.lam[last, dv.rows.index((guard.point, "z"))])
+            self.prog.AddConstraint(self.functions.vertical_velocity(guard.point), [-np.inf],
+                                    [-self.options.strike_speed_mps], np.concatenate([dv.q[last], dv.v[last]]),
+                                    description=f"strike_speed_{dv.name}")
+            return
+        lifting = dv.lam[:, dv.rows.index((guard.point, "z"))]
+        self.prog.AddBoundingBoxConstraint(0.0, 0.0, lifting[last])
+        weight = self.model.total_mass() * GRAVITY / F_SCALE
+        margin = self.options.lift_force_fraction * weight * (1.0 - dv.node_fraction[:last])
+        self.prog.AddBoundingBoxConstraint(margin, np.full(last, np.inf), lifting[:last])
 
     def _add_reset(self, dv: DomainVariables, nxt: DomainVariables, periodic: bool) -> None:
         """Δ_e between the last node of v and the first of v⁺; the cycle closes up to the

@@ -26,8 +26,8 @@ SOLVERS = {"ipopt": IpoptSolver, "snopt": SnoptSolver}
 
 def _monotone_phase_lean(program: GaitProgram, dv, q: np.ndarray):
     """Torso pitches that make the domain's phase variable δ rise steadily, if it does not rise
-    with the torso upright (it need not: δ_rhs is the socket pitch, and in some subjects' data
-    the hip keeps flexing after heel strike); None if it already does. δ is linear in q_pitch."""
+    with the torso upright (it need not on every subject's data); None if it already does. δ is
+    linear in q_pitch."""
     if dv.segment not in program.segment_phase:
         return None
     c = delta_row(program.angles, dv.name)

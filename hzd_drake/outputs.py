@@ -45,6 +45,7 @@ from hzd_drake.phase import (
     check_domain,
     delta_coefficients,
     phase,
+    time_phase,
 )
 
 VELOCITY_DOMAIN = "rts"
@@ -213,9 +214,11 @@ def _view_rows(domain: str, names: tuple[str, ...], alpha) -> np.ndarray:
 
 
 def domain_outputs(model, domain: str, alpha, start: float, end: float, *, v_hip: float | None = None,
-                   tau_range: tuple[float, float] = (0.0, 1.0), saturate: bool = False) -> DomainOutputs:
+                   tau_range: tuple[float, float] = (0.0, 1.0), saturate: bool = False,
+                   clock: bool = False) -> DomainOutputs:
     """The outputs of ``domain`` on ``model``'s coordinates (full or subsystem view); ``start``,
-    ``end`` are (δ⁰, δᶠ), or (t₀, t₀ + T) for lts and lhl (``phase.phase``)."""
+    ``end`` are (δ⁰, δᶠ), or (t₀, t₀ + T) for the time-based domains (``phase.phase``). ``clock``
+    puts a state-based domain on a clock too: (start, end) are then (t₀, t₀ + T)."""
     angles = AngleMap.from_model(model)
-    return DomainOutputs(angles, phase(angles, domain, start, end), alpha, v_hip=v_hip, tau_range=tau_range,
-                         saturate=saturate)
+    p = time_phase(angles, domain, start, end) if clock else phase(angles, domain, start, end)
+    return DomainOutputs(angles, p, alpha, v_hip=v_hip, tau_range=tau_range, saturate=saturate)

@@ -1,7 +1,18 @@
 """Phase variables τ_v of the six domains (paper §III, "Separable Output Construction").
 
-    τ_v(x) = (δ_v(x) − δ⁰_v) / (δᶠ_v − δ⁰_v)      rhs, rts, rhl, lhs (state-based)
-    τ_v(t) = (t − t₀_v) / T_v                      lts, lhl (time-based)
+    τ_v(x) = (δ_v(x) − δ⁰_v) / (δᶠ_v − δ⁰_v)      rts, rhl (state-based)
+    τ_v(t) = (t − t₀_v) / T_v                      rhs, lhs, lts, lhl (time-based)
+
+Deviation from the paper, which makes rhs and lhs state-based too (δ_rhs = θ̄_By, δ_lhs the hip
+progression below). In the two double-support domains both feet are on the ground, so with the
+six joints held the walker's only freedom is the rock of its ground springs, and a state-based τ
+ties the whole leg motion to it: the socket pitch is nearly stationary at both heel strikes (hip
+flexion peaks at the prosthesis's, extension at the other's), so ∂τ/∂δ is large there. Measured
+on the exact model under output zeroing (docs/findings.md §3): closed-loop eigenvalues up to
++45 s⁻¹ in rhs and +2300 s⁻¹ at lhs entry with the paper's phases, against at most +4.5 s⁻¹ with
+all outputs on time; decoupling-matrix condition numbers 1e4–1e6. A clock in double support is
+what the paper already does in lts and lhl, and the domain's entry is a sensed event (a heel
+strike) either way.
 
 Every quantity here is linear in the joint and segment angles, which are themselves linear in
 either coordinate set (:class:`AngleMap`): θ̄_By = q_pitch + θ_rh on the full model and
@@ -12,10 +23,7 @@ row, and τ̈ = ∂τ/∂q · q̈ with no velocity-product term — which keeps 
 Sign decisions (our angles: pitch counter-clockwise with x forward to the right, z up, i.e. a
 rotation about −y; knee flexion +, ankle dorsiflexion +):
 
-* δ_rhs = θ̄_By in the paper, whose pitch is a rotation about +y (FROST's convention: + leans the
-  top of the socket forward). Ours is about −y, so δ_rhs = −qbar_pitch: it grows as the leg
-  rotates forward over the heel.
-* δ_v = r̄_B θ̄_By + r_pk θ_pk + r_pa θ_pa (v ∈ rts, rhl, lhs) is the *linearized horizontal
+* δ_v = r̄_B θ̄_By + r_pk θ_pk + r_pa θ_pa (v ∈ rts, rhl) is the *linearized horizontal
   progression of the socket over the point of the insole under the ankle*, read with θ̄_By,
   θ_pk, θ_pa as the absolute (world) angles of the socket, the shank and the foot, forward lean
   positive. Written in our coordinates,
@@ -42,8 +50,8 @@ import numpy as np
 from hzd_drake.body import body_plan
 
 DOMAINS = ("rhs", "rts", "rhl", "lhs", "lts", "lhl")
-STATE_PHASE_DOMAINS = ("rhs", "rts", "rhl", "lhs")
-TIME_PHASE_DOMAINS = ("lts", "lhl")
+STATE_PHASE_DOMAINS = ("rts", "rhl")
+TIME_PHASE_DOMAINS = ("rhs", "lhs", "lts", "lhl")
 
 PROSTHESIS_ANGLES = ("qbar_pitch", "theta_pk", "theta_pa")
 HUMAN_ANGLES = ("theta_lh", "theta_lk", "theta_la", "theta_rh")
@@ -115,9 +123,7 @@ class AngleMap:
 
 def delta_coefficients(domain: str, lengths: ProsthesisLengths) -> np.ndarray:
     """δ_v as coefficients over (qbar_pitch, θ_pk, θ_pa) (§III; signs: module docstring)."""
-    if check_domain(domain) == "rhs":
-        return np.array([-1.0, 0.0, 0.0])
-    if domain in STATE_PHASE_DOMAINS:
+    if check_domain(domain) in STATE_PHASE_DOMAINS:
         r_b, r_pk, r_pa = lengths.r_b, lengths.r_pk, lengths.r_pa
         return np.array([-(r_b + r_pk + r_pa), r_pk + r_pa, -r_pa])
     raise OutputError(f"domain {domain!r} has a time-based phase; no δ: state-based are {STATE_PHASE_DOMAINS}")
@@ -164,7 +170,17 @@ def phase(angles: AngleMap, domain: str, start: float, end: float) -> Phase:
         names = "t0 < t0 + T" if time_based else "δ⁰ < δᶠ"
         raise OutputError(f"phase of {domain!r} needs {names}, got ({start}, {end})")
     if time_based:
-        return Phase(domain, np.zeros(angles.num_positions), 1.0 / (end - start), -start / (end - start))
+        return time_phase(angles, domain, start, end)
     row = delta_row(angles, domain) / (end - start)
     row.flags.writeable = False
     return Phase(domain, row, 0.0, -start / (end - start))
+
+
+def time_phase(angles: AngleMap, domain: str, start: float, end: float) -> Phase:
+    """τ = (t − t₀)/T over (t₀, t₀ + T) = (``start``, ``end``) s, for any domain: the phase of
+    the time-based domains, and the clock a controller may run a state-based domain on."""
+    check_domain(domain)
+    start, end = float(start), float(end)
+    if not (np.isfinite(start) and np.isfinite(end) and start < end):
+        raise OutputError(f"time phase of {domain!r} needs finite t0 < t0 + T, got ({start}, {end})")
+    return Phase(domain, np.zeros(angles.num_positions), 1.0 / (end - start), -start / (end - start))

@@ -22,8 +22,8 @@ def best_gait(subject, number: int):
     """(gait, description): the shipped HZD gait if there is one, else the human-data gait."""
     try:
         from hzd_drake.gait import load_shipped_gait
-        return load_shipped_gait(subject), "shipped HZD gait"
-    except (ImportError, FileNotFoundError, KeyError, ValueError) as error:
+        return load_shipped_gait(number), "shipped HZD gait"
+    except (FileNotFoundError, ValueError) as error:
         return human_data_gait(subject, hd.subject_data(number)), f"human-data gait (no shipped HZD gait: {error})"
 
 

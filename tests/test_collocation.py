@@ -60,6 +60,36 @@ class GradientTest(unittest.TestCase):
         self.assertEqual(self.check(self.program.prog.GetAllCosts()), 6 * 3 + 4)
 
 
+class GuardMarginTest(unittest.TestCase):
+    """The guard margins (``GaitOptions.strike_speed_mps``, ``lift_force_fraction``,
+    ``min_normal_force_fraction``) land on the variables they name, with the bounds they say."""
+
+    def test_margins(self):
+        options = GaitOptions(intervals=1, strike_speed_mps=0.05, lift_force_fraction=0.1,
+                              min_normal_force_fraction=0.05)
+        program = GaitProgram(REFERENCE_SUBJECTS[1], subject_data(1), options)
+        prog = program.prog
+        strikes = [b for b in prog.GetAllConstraints() if b.evaluator().get_description().startswith("strike_speed_")]
+        self.assertEqual(sorted(b.evaluator().get_description()[13:] for b in strikes), ["lhl", "lhs", "rhl", "rhs"])
+        for b in strikes:
+            np.testing.assert_array_equal(b.evaluator().upper_bound(), [-0.05])
+        weight = program.model.total_mass() * 9.81 / 1000.0  # F_SCALE
+        domains = {dv.name: dv for dv in program.domains}
+
+        boxes = [(b.evaluator().lower_bound(), [x.get_id() for x in b.variables()])
+                 for b in prog.bounding_box_constraints()]
+
+        def lower(variable):  # the tightest lower bound on ``variable``
+            return max(low[ids.index(variable.get_id())] for low, ids in boxes if variable.get_id() in ids)
+
+        rts = domains["rts"]
+        heel, toe = (rts.lam[:, rts.rows.index((p, "z"))] for p in ("rh", "rt"))
+        np.testing.assert_allclose([lower(v) for v in heel[:-1]], 0.1 * weight * (1 - rts.node_fraction[:-1]))
+        np.testing.assert_allclose([lower(v) for v in toe], 0.05 * weight)
+        rhs = domains["rhs"]
+        np.testing.assert_allclose([lower(v) for v in rhs.lam[:, rhs.rows.index(("lt", "z"))]], 0.05 * weight)
+
+
 class CoarseSolveTest(unittest.TestCase):
     """The whole pipeline on a coarse mesh, from the human-data seed, as CI can afford it:
     IPOPT converges, the re-evaluated constraint violation is ≤ 1e-6, and the gait file

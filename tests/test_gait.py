@@ -101,9 +101,8 @@ class ProtocolTest(GaitTestCase):
             self.assertAlmostEqual(tau[first][0], 0.0, places=12)
             self.assertAlmostEqual(tau[second][1], 1.0, places=12)
         self.assertAlmostEqual(tau["lts"][1], tau["lhl"][0], places=12)
-        for alone in ("rhs", "lhs"):  # starts its segment; ends it at a solution, here within it
-            self.assertAlmostEqual(tau[alone][0], 0.0, places=12)
-            self.assertLessEqual(tau[alone][1], 1.0 + 1e-12)
+        for alone in ("rhs", "lhs"):  # a time-based segment of its own
+            self.assertEqual(tuple(tau[alone]), (0.0, 1.0))
         lts = self.gait.domains["lts"]
         self.assertEqual(self.gait.phase_range["lts"], (lts.start, lts.start + lts.duration))
         self.assertEqual(list(self.gait.v_hip), ["rts"])

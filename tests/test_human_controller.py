@@ -14,6 +14,7 @@ from hzd_drake.closed_loop import gait_state
 from hzd_drake.controllers.gait import human_data_gait
 from hzd_drake.controllers.human import HumanControl, HumanController, HumanStatus, human_task
 from hzd_drake.domain_dynamics import solve_dynamics
+from hzd_drake.gait import load_shipped_gait
 from hzd_drake.hybrid import six_domain_walk
 from hzd_drake.model import Model
 from hzd_drake.subject import REFERENCE_SUBJECTS
@@ -31,17 +32,19 @@ class Fixture(unittest.TestCase):
 
 
 class OutputDynamics(Fixture):
-    # At rest in the two double-support domains, at phases and prosthesis torques where no
-    # bound or contact condition is active (so the exact solution is the command).
-    CASES = (("rhs", 0.25, (-20.0, 20.0)), ("rhs", 0.25, (0.0, 0.0)), ("lhs", 0.5, (-20.0, 20.0)))
+    # Double support (lhs) and flat foot (rts) on the gait's Béziers at the nominal rate (the
+    # human's clock), at phases and prosthesis torques where no bound or contact condition is
+    # active (so the exact solution is the command).
+    CASES = (("lhs", 0.5, (-20.0, 20.0)), ("lhs", 0.3, (0.0, 0.0)), ("rts", 0.5, (-20.0, 20.0)))
 
     def test_torques_realize_the_commanded_output_accelerations(self):
         c = self.control.config
         for domain, tau, u_p in self.CASES:
             with self.subTest(domain=domain, tau=tau, u_p=u_p):
-                q, v = gait_state(self.model, self.gait, domain, tau, at_rest=True)
+                q, v = gait_state(self.model, self.gait, domain, tau)
                 index = ports.DOMAIN_NAMES.index(domain)
-                command = self.control.tick(np.concatenate([q, v]), index, 0.0, u_p)
+                t = tau * self.gait.duration[domain]  # the human's clock at that phase
+                command = self.control.tick(np.concatenate([q, v]), index, t, u_p)
                 self.assertEqual(command.status, HumanStatus.EXACT)
                 dyn = solve_dynamics(self.model, self.system.domain(domain), q, v, np.concatenate([command.torque, u_p]))
                 task = command.task
@@ -58,14 +61,41 @@ class OutputDynamics(Fixture):
             self.assertNotIn(stance_hip, task)
             self.assertEqual(len(task), 4)
         q, v = gait_state(self.model, self.gait, "rhs", 0.25)
-        d = self.control.domains[0]
-        s = d.outputs.evaluate(q, v, 0.0)
-        task = d.task(q, v, 0.0, 0.0)
+        reference = self.control.domains[0].reference  # the human-data gait: Béziers on the clock
+        s = reference.outputs.evaluate(q, v, 0.0)
+        task = reference.task(q, v, 0.0)
         for row, name in enumerate(human_task("rhs")):
             if name == "q_pitch":
                 self.assertEqual(task.y[row], q[self.model.index("q_pitch")])
             else:
-                self.assertEqual(task.y[row], s.y2[d.outputs.names[1].index(name)])
+                self.assertEqual(task.y[row], s.y2[reference.outputs.names[1].index(name)])
+
+
+class OptimizedGait(unittest.TestCase):
+    """On the shipped gait the human task runs on its node trajectory: zero at every node, and
+    where the exact solution is feasible the torques the tick computes are the gait's own (the
+    NLP's), through an independent KKT solve. Not at a domain's last node (its torque jumps into
+    the impact), and not where the gait itself has a contact at zero load (the exact solution
+    then dips just below λ_z = 0 and the QP path takes over)."""
+
+    def test_the_gait_is_the_task_and_its_torques_the_ticks(self):
+        for number in (1, 2):
+            subject = REFERENCE_SUBJECTS[number]
+            gait = load_shipped_gait(number)
+            control = HumanControl(Model(subject), gait)
+            exact = total = 0
+            for index, name in enumerate(ports.DOMAIN_NAMES):
+                d = gait.domains[name]
+                for k in range(len(d.t) - 1):
+                    command = control.tick(np.concatenate([d.q[k], d.v[k]]), index, d.t[k], d.u[k, 4:])
+                    total += 1
+                    with self.subTest(subject=number, domain=name, node=k):
+                        np.testing.assert_allclose(command.task.y, 0.0, atol=1e-9)
+                        np.testing.assert_allclose(command.task.ydot, 0.0, atol=1e-7)
+                        if command.status == HumanStatus.EXACT:
+                            exact += 1
+                            np.testing.assert_allclose(command.torque, d.u[k, :4], atol=5.0)
+            self.assertGreater(exact, 0.75 * total)  # the comparison covers most of the gait
 
 
 class Safety(Fixture):
@@ -112,13 +142,14 @@ class System(Fixture):
         diagram = builder.Build()
         context = diagram.CreateDefaultContext()
         sub = system.GetMyContextFromRoot(context)
-        q, v = gait_state(self.model, self.gait, "rhs", 0.25, at_rest=True)
-        for name, value in ((ports.STATE, np.concatenate([q, v])), ("true_domain", [0.0]),
-                            ("true_domain_time", [0.0]), (ports.PROSTHESIS_TORQUE, [-20.0, 20.0])):
+        q, v = gait_state(self.model, self.gait, "lhs", 0.5, at_rest=True)
+        lhs, entry = ports.DOMAIN_NAMES.index("lhs"), -0.5 * self.gait.duration["lhs"]  # τ = 0.5 at t = 0
+        for name, value in ((ports.STATE, np.concatenate([q, v])), ("true_domain", [lhs]),
+                            ("true_domain_time", [entry]), (ports.PROSTHESIS_TORQUE, [-20.0, 20.0])):
             system.GetInputPort(name).FixValue(sub, value)
         state = system.EvalUniquePeriodicDiscreteUpdate(sub)
         sub.SetDiscreteState(state.get_vector().CopyToVector())
-        expected = self.control.tick(np.concatenate([q, v]), 0, 0.0, [-20.0, 20.0])
+        expected = self.control.tick(np.concatenate([q, v]), lhs, -entry, [-20.0, 20.0])
         np.testing.assert_allclose(system.GetOutputPort(ports.HUMAN_TORQUE).Eval(sub), expected.torque)
         self.assertEqual(system.GetOutputPort("human_status").Eval(sub)[0], float(HumanStatus.EXACT))
 

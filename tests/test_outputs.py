@@ -22,7 +22,7 @@ SUBJECT = reference_subject(1)
 FULL = Model(SUBJECT)
 SUB = Model(SUBJECT, subsystem=True)
 DEGREE = 5
-RANGES = {"rhs": (-0.1, 0.3), "rts": (0.05, 0.2), "rhl": (0.2, 0.3), "lhs": (0.3, 0.4),
+RANGES = {"rhs": (0.0, 0.25), "rts": (0.05, 0.2), "rhl": (0.2, 0.3), "lhs": (0.55, 0.8),
           "lts": (0.4, 0.62), "lhl": (0.62, 0.85)}  # δ⁰, δᶠ (m or rad) or t₀, t₀ + T (s)
 V_HIP = 1.1
 
@@ -94,7 +94,7 @@ class PhaseTest(unittest.TestCase):
     def test_hip_progression_increases_through_prosthesis_stance_on_human_data(self):
         for name in hd.SHIPPED_FILES:
             data = hd.shipped_data(name)
-            for domain in ("rts", "rhl", "lhs"):
+            for domain in STATE_PHASE_DOMAINS:
                 start, end = hd.DOMAIN_PERCENT[domain]
                 inside = (data.percent >= start) & (data.percent <= end)
                 a = data.angles
@@ -189,7 +189,7 @@ class DerivativeTest(unittest.TestCase):
 
     def test_straight_line_bezier_has_no_curvature_term(self):
         line = np.array([[0.1, 0.5], [-0.2, 0.3]])  # degree 1, prosthesis rows
-        out = domain_outputs(SUB, "rhs", line, *RANGES["rhs"])
+        out = domain_outputs(SUB, "rhl", line, *RANGES["rhl"])
         q, v, _ = random_state(SUB, 9, out)
         s = out.evaluate(q, v)
         np.testing.assert_array_equal(s.drift2, 0.0)
@@ -356,7 +356,7 @@ class BadInputTest(unittest.TestCase):
         self.assertRaisesMessage("no velocity output", domain_outputs, SUB, "rhl", alpha_for("rhl"), 0.0, 1.0, v_hip=1.0)
 
     def test_phase_ranges(self):
-        self.assertRaisesMessage("δ⁰ < δᶠ", domain_outputs, SUB, "rhs", alpha_for("rhs"), 0.3, 0.1)
+        self.assertRaisesMessage("δ⁰ < δᶠ", domain_outputs, SUB, "rhl", alpha_for("rhl"), 0.3, 0.1)
         self.assertRaisesMessage("t0 < t0 + T", domain_outputs, SUB, "lts", alpha_for("lts"), 1.0, 1.0)
         self.assertRaisesMessage("finite", domain_outputs, SUB, "lhl", alpha_for("lhl"), 0.0, np.inf)
 

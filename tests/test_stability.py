@@ -17,6 +17,7 @@ from hzd_drake.controllers.gait import human_data_gait
 from hzd_drake.controllers.output_zeroing import OutputZeroingControl, OutputZeroingController, OutputZeroingGains
 from hzd_drake.hybrid import six_domain_walk
 from hzd_drake.hybrid_model import HybridModel, make_simulator
+from hzd_drake.gait import load_shipped_gait
 from hzd_drake.model import Model
 from hzd_drake.stability import (
     ClosedLoop,
@@ -66,18 +67,20 @@ class OutputZeroingExactness(Fixture):
     def test_system_output_and_domain_entry_time(self):
         """In a Diagram with the hybrid model: after rhs → rts the controller has recorded the
         transition time as the entry, and its output is the control law at that state."""
+        gait = load_shipped_gait(1)  # its rhs reaches the toe strike (the human-data gait's does not)
+        rhs = gait.domains["rhs"]
         builder = DiagramBuilder()
         hybrid = builder.AddSystem(HybridModel(self.model, WALK))
-        controller = builder.AddSystem(OutputZeroingController(self.model, self.gait))
+        controller = builder.AddSystem(OutputZeroingController(self.model, gait))
         builder.Connect(hybrid.GetOutputPort("state"), controller.GetInputPort("state"))
         builder.Connect(hybrid.GetOutputPort("domain"), controller.GetInputPort("domain"))
         builder.Connect(controller.GetOutputPort("u"), hybrid.GetInputPort("u"))
         simulator = make_simulator(builder.Build(), accuracy=1e-6)
         root = simulator.get_mutable_context()
         hc, cc = hybrid.GetMyMutableContextFromRoot(root), controller.GetMyMutableContextFromRoot(root)
-        hybrid.set_state(hc, *self.start, "rhs")
+        hybrid.set_state(hc, rhs.q[0], rhs.v[0], "rhs")
         controller.set_entry(cc, "rhs", 0.0)
-        simulator.AdvanceTo(0.068)  # rhs → rts at ~0.066 s
+        simulator.AdvanceTo(rhs.duration + 0.01)  # rhs → rts ~2 ms before the planned duration
         (transition,) = hybrid.transitions(hc)
         self.assertEqual(hybrid.domain_name(hc), "rts")
         self.assertEqual(controller.entry_time(cc), transition.time)

@@ -56,17 +56,19 @@ _PROSTHESIS_CONTACTS = {
 }
 
 
-def controller_outputs(model, gait: GaitLike, domain: str, saturate: bool = True) -> DomainOutputs:
+def controller_outputs(model, gait: GaitLike, domain: str, saturate: bool = True,
+                       clock: bool = False) -> DomainOutputs:
     """The outputs of ``domain`` as a controller evaluates them: a time-based τ is measured
     from the domain's entry, (0, T) instead of (t₀, t₀ + T); the Bézier held at its ends
     outside its range (``saturate``, ``outputs.DomainOutputs``) unless the ideal certificate
-    controller asks otherwise."""
+    controller asks otherwise. ``clock`` runs every domain on τ = t/T from its entry, T the
+    gait's duration (the human's own rhythm, ``controllers.human``)."""
     start, end = gait.phase_range[domain]
-    if domain in TIME_PHASE_DOMAINS:
-        start, end = 0.0, end - start
+    if domain in TIME_PHASE_DOMAINS or clock:
+        start, end = 0.0, float(gait.duration[domain])
     v_hip = gait.v_hip.get(domain) if domain == "rts" else None
     return domain_outputs(model, domain, gait.alpha[domain], start, end, v_hip=v_hip,
-                          tau_range=tuple(gait.tau_range[domain]), saturate=saturate)
+                          tau_range=tuple(gait.tau_range[domain]), saturate=saturate, clock=clock)
 
 
 def _segment_bezier(fit, names) -> Bezier:

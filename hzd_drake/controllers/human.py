@@ -17,12 +17,18 @@ bounds, λ_z ≥ 0 at every contact and the friction cone of every sole; otherwi
 
 Outputs. The human data has no torso angle, and 4 torques cannot hold the 4 human joint outputs
 *and* the torso pitch q_pitch, which nothing else actuates. As HZD controllers for bipeds do,
-the stance leg's hip output is replaced by the absolute torso pitch (desired: upright,
-``torso_pitch``): the right hip in rhs, rts, rhl (the prosthesis struck last and carries the
-step), the left hip in lhs, lts, lhl. Consequence: the stance hip angle is not prescribed; it is
-whatever the torso pitch and the stance leg's progression make it (θ_hip = θ̄_By − q_pitch on
-the right). On a gait with an upright torso — the human-data gait assumes one — the two coincide
-on the gait, so the data's stance hip is still followed; off the gait it is not.
+the stance leg's hip output is replaced by the absolute torso pitch: the right hip in rhs, rts,
+rhl (the prosthesis struck last and carries the step), the left hip in lhs, lts, lhl. The stance
+hip angle is then whatever the torso pitch and the stance leg's progression make it.
+
+The pace. The paper's device has v^d_hip = 0, "to allow the human to dictate the velocity of
+their stance progression" (§V), so here the human keeps the rhythm: the task runs on the clock
+of each domain (time since its entry), never on the state-based phase of rts and rhl, whose
+variable the prosthesis moves. On a gait with node states the references are the gait's own
+task coordinates — a cubic Hermite spline through the node values and rates over the node
+times, so on the gait the task is exactly zero (torso pitch included) — and on a gait without
+them (the human-data gait) the §III Béziers on τ = t/T with the torso upright (``torso_pitch``).
+A state-based human stalled in rts: no human output there moves the body over the flat foot.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from enum import IntEnum
 
 import numpy as np
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
+from scipy.interpolate import CubicHermiteSpline
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from hzd_drake import ports
@@ -62,7 +69,7 @@ class HumanControllerConfig:
     rate_hz: float = 1000.0
     k_p: float = 400.0  # ÿ = −k_p y − k_d ẏ: critically damped at 20 rad/s
     k_d: float = 40.0
-    torso_pitch: float = 0.0  # desired q_pitch, rad (upright)
+    torso_pitch: float = 0.0  # desired q_pitch on a gait without node states, rad (upright)
     contact_weight: float = 1.0e4  # soft λ_z ≥ 0 and friction, per N² of violation
     regularization: float = 1.0e-8  # on u_h in the QP, keeps it strictly convex
     friction: float = FRICTION_COEFFICIENT
@@ -149,22 +156,59 @@ class _Domain:
 
     def __init__(self, model: Model, gait, name: str, contacts, config: HumanControllerConfig, u_max):
         self.name, self.contacts = name, tuple(contacts)
-        self.outputs = controller_outputs(model, gait, name)
+        trajectory = getattr(gait, "domains", {}).get(name)
+        self.reference = (_NodeReference(model, trajectory, human_task(name)) if trajectory is not None
+                          else _BezierReference(model, gait, name, config.torso_pitch))
+        self.limits = _ContactLimits(model, contacts, config.friction)
+        self.qp = _DomainQp(len(HUMAN_ACTUATORS), self.limits.C.shape[0], u_max, config)
+
+    def task(self, q, v, t_in_domain: float) -> TaskState:
+        return self.reference.task(q, v, t_in_domain)
+
+
+class _NodeReference:
+    """The task coordinates (``human_task``) on the gait's own node trajectory, on the clock of
+    the domain: values and rates from the cubic Hermite spline through the node values and rates,
+    accelerations interpolated linearly between the node accelerations (so at a node the
+    reference is exactly the gait's state and q̈), held (rate and acceleration zero) beyond the
+    domain's duration."""
+
+    def __init__(self, model: Model, trajectory, task: tuple[str, ...]):
+        columns = [model.index(name) for name in task]
+        self.S = np.eye(model.num_positions)[columns]
+        self.t = np.asarray(trajectory.t, float)
+        self.spline = CubicHermiteSpline(self.t, trajectory.q[:, columns], trajectory.v[:, columns])
+        self.a = np.asarray(trajectory.a, float)[:, columns]
+
+    def task(self, q, v, t: float) -> TaskState:
+        t = min(max(t, 0.0), self.t[-1])
+        held = 0.0 if t >= self.t[-1] else 1.0
+        acceleration = np.array([np.interp(t, self.t, column) for column in self.a.T])
+        y = self.S @ q - self.spline(t)
+        ydot = self.S @ v - held * self.spline(t, 1)
+        return TaskState(y, ydot, self.S, -held * acceleration)
+
+
+class _BezierReference:
+    """For a gait without node states (the human-data gait): the §III outputs on the clock
+    (``controller_outputs(clock=True)``), the stance hip replaced by the torso pitch, upright."""
+
+    def __init__(self, model: Model, gait, name: str, torso_pitch: float):
+        self.outputs = controller_outputs(model, gait, name, clock=True)
         task = human_task(name)
         names = self.outputs.names[1]
         self.rows = [names.index(n) for n in task if n != TORSO]  # y₂ rows kept, in task order
         self.torso_at = task.index(TORSO)
         self.torso = model.index(TORSO)
-        self.limits = _ContactLimits(model, contacts, config.friction)
-        self.qp = _DomainQp(len(HUMAN_ACTUATORS), self.limits.C.shape[0], u_max, config)
+        self.torso_pitch = torso_pitch
 
-    def task(self, q, v, t_in_domain: float, torso_pitch: float) -> TaskState:
-        s = self.outputs.evaluate(q, v, t_in_domain)
+    def task(self, q, v, t: float) -> TaskState:
+        s = self.outputs.evaluate(q, v, t)
         e = np.zeros(q.size)
         e[self.torso] = 1.0
         y, ydot = list(s.y2[self.rows]), list(s.y2_dot[self.rows])
         J, drift = list(s.J2[self.rows]), list(s.drift2[self.rows])
-        y.insert(self.torso_at, q[self.torso] - torso_pitch)
+        y.insert(self.torso_at, q[self.torso] - self.torso_pitch)
         ydot.insert(self.torso_at, v[self.torso])
         J.insert(self.torso_at, e)
         drift.insert(self.torso_at, 0.0)
@@ -219,7 +263,7 @@ class HumanControl:
         q, v = x[:self.nq], x[self.nq:]
         d = self.domains[index]
         try:
-            task = d.task(q, v, float(t_in_domain), self.config.torso_pitch)
+            task = d.task(q, v, float(t_in_domain))
             Xq, xq, Xl, xl = affine_dynamics(self.model, d.contacts, q, v, self.B_human, self.B_prosthesis @ u_p)
         except (np.linalg.LinAlgError, ValueError):
             return HumanCommand(self._damping(x), HumanStatus.FALLBACK)
