@@ -30,8 +30,8 @@ File format ``hzd-drake-gait``, version 1 (JSON; arrays are nested lists, row = 
     domains           {domain: {
         segment, tau_range [segment parameter s, (2,)],
         duration_s [s], start_s [s, from the cycle's start],
-        phase_range   (δ⁰, δᶠ) [m or rad, per ``phase``] in rhs, rts, rhl, lhs;
-                      (t₀, t₀ + T) [s, cycle time] in the time-based lts, lhl
+        phase_range   (δ⁰, δᶠ) [m, per ``phase``] in the state-based rts, rhl;
+                      (t₀, t₀ + T) [s, cycle time] in the time-based rhs, lhs, lts, lhl
         v_hip_mps     v^d_hip [m/s] in rts, null elsewhere
         contacts, lambda_rows [[point, axis], …] (``domain_dynamics.constraint_rows``)
         t_s (N,) [s, from the domain's entry], q (N, 11) [m, rad], v (N, 11) [m/s, rad/s],

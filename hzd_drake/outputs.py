@@ -18,7 +18,7 @@ measures, §II eqs. (2)–(3)) come from one definition through the angle map. W
     ẏ₁ = J₁ q̈,                     J₁ = ∂v_rhip/∂q̇ (constant)
 
 so (ẏ₁, ÿ₂) = J_y q̈ + J̇_y q̇, the form of eq. (ID-CLF-QP+Ff+Fg), with "J̇_y q̇" = (0, −b'' τ̇²);
-for the time-based τ of lts and lhl it also carries the explicit time derivative.
+for a time-based τ (rhs, lhs, lts, lhl) it also carries the explicit time derivative.
 
 v_rhip decision: the paper writes v_rhip = (r̄_B + r_pk) θ̇_pk + (r̄_B + r_pa) θ̇_pa, which is
 not the rate of its own rts phase variable δ (``phase``), so holding v_rhip = v^d_hip would not

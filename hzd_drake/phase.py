@@ -161,7 +161,7 @@ class Phase:
 
 def phase(angles: AngleMap, domain: str, start: float, end: float) -> Phase:
     """τ_v of §III on ``angles``' coordinates. ``start``, ``end`` are (δ⁰_v, δᶠ_v) for the
-    state-based domains and (t₀, t₀ + T_v) in seconds for lts and lhl."""
+    state-based domains and (t₀, t₀ + T_v) in seconds for the time-based ones."""
     start, end = float(start), float(end)
     if not (np.isfinite(start) and np.isfinite(end)):
         raise OutputError(f"phase range of {domain!r} must be finite, got ({start}, {end})")

@@ -3,7 +3,7 @@ states exactly on its zero-dynamics surface (y = 0, ẏ = 0) for tests.
 
 The gait optimization (paper §III, c*_v) is written elsewhere; any object with the attributes of
 :class:`GaitLike` will do. ``alpha[d]`` has rows in ``outputs.output_names(d)`` full-view order,
-``phase_range[d]`` is (δ⁰, δᶠ) or, for the time-based lts and lhl, (t₀, t₀ + T).
+``phase_range[d]`` is (δ⁰, δᶠ) or, for the time-based rhs, lhs, lts and lhl, (t₀, t₀ + T).
 """
 
 from __future__ import annotations

@@ -297,7 +297,7 @@ class HumanController(LeafSystem):
     ``config.rate_hz`` (1 kHz: every 1 ms station step) holding the torque between ticks.
 
     Inputs: ``state`` (the plant's [q; v]), ``true_domain``, ``true_domain_time`` (entry time of
-    the domain, for the time-based τ of lts and lhl) and ``prosthesis_torque`` (taken as given).
+    the domain, for the domain's clock) and ``prosthesis_torque`` (taken as given).
     Outputs: ``human_torque`` (4, ``ports.HUMAN_TORQUE`` order), ``human_status`` (1).
     """
 

@@ -17,7 +17,7 @@ so y₁ decays at rate 1/ε and y₂ is critically damped at 1/ε (the ε-scalin
 the system is square. No torque bound, no contact condition: this is the ideal closed loop of the
 HZD stability argument, a certificate tool, not a device controller.
 
-Time-based phases (lts, lhl) need the time since the domain was entered. The controller keeps
+Time-based phases (rhs, lhs, lts, lhl) need the time since the domain was entered. The controller keeps
 (domain, entry time) as discrete state, refreshed by a per-step discrete update. Drake applies a
 step's unrestricted updates (the hybrid model's resets) before its discrete updates, so the
 update at a transition time t* already sees the new domain and records t* exactly; a domain that

@@ -9,7 +9,7 @@ discrete state so the command is piecewise constant like the hardware's.
 
 Subsystem state from the sensors (§II): q̄ = (0, 0, pitch, θ_pk, θ_pa) — the base position is
 not measured and the dynamics are translation invariant — and q̄̇ = (v_x, v_z, pitch rate, θ̇_pk,
-θ̇_pa). The time-based τ of lts and lhl runs from the domain's entry, which the controller keeps
+θ̇_pa). The time-based τ of rhs, lhs, lts and lhl runs from the domain's entry, which the controller keeps
 in its state (the time the ``prosthesis_domain`` input last changed). The gait is a constructor
 argument (``gait.GaitLike``).
 """
