@@ -38,8 +38,8 @@ from enum import IntEnum
 
 import numpy as np
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
-from scipy.interpolate import CubicHermiteSpline
 from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from scipy.interpolate import CubicHermiteSpline
 
 from hzd_drake import ports
 from hzd_drake.controllers.gait import controller_outputs
