@@ -156,7 +156,7 @@ def cmd_experiment(args) -> None:
     write_text(summary, json.dumps(subjects, indent=2) + "\n")
     lines = [f"  {s['subject']['name']}: {s['total_mass_kg']:.2f} kg, lift {100 * s['dimensions_m']['shoe_lift_m']:.1f} cm"
              for s in subjects]
-    cycles = 1 if args.quick else args.cycles
+    cycles = args.cycles or (1 if args.quick else 8)  # --cycles wins over --quick
     print(f"[{time.perf_counter() - start:5.1f} s] experiment: {cycles} analysed step cycle(s) per run", flush=True)
     experiment = run_experiment(out, cycles=cycles, progress=lambda line: print(line, flush=True))
     tables = [str(p) for p in experiment.files if p.suffix in (".md", ".csv")]
@@ -336,12 +336,14 @@ def cmd_stability(args) -> None:
     from hzd_drake.stability import certify
 
     subject = subject_from_args(args)
-    report = certify(subject, _gait_for(args, subject))
+    report = certify(subject, _gait_for(args, subject), epsilon=args.epsilon, accuracy=args.accuracy,
+                     fd_step=args.fd_step, newton_steps=args.newton_steps, check_fd_step=args.fd_check)
     result = report.to_json()
     lines = [f"fixed-point error at the gait's state {report.fixed_point_error}, after refinement "
              f"{report.refined_fixed_point_error}",
              "Poincaré |eigenvalues|: " + ", ".join(f"{x:.3g}" for x in report.poincare_eigenvalues_abs[:6]),
-             f"stable: {result['stable']}" + (f" — {report.failure}" if report.failure else "")]
+             f"stable: {result['stable']}" + (f" — {report.failure}" if report.failure else ""),
+             "peak |u| N·m: " + ", ".join(f"{k} {v:.1f}" for k, v in report.peak_torque_nm.items())]
     _print_result(args, result, lines)
 
 
@@ -372,8 +374,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-iterations", type=_positive_int, default=3000)
     p.add_argument("--tolerance", type=_positive_float, default=1e-6)
     p.add_argument("--quiet", action="store_true", help="no solver progress output")
-    command("stability", cmd_stability, "periodic-orbit certificate of a gait").add_argument(
-        "--gait", help="gait file (default: the shipped gait of --subject)")
+    p = command("stability", cmd_stability, "periodic-orbit certificate of a gait")
+    p.add_argument("--gait", help="gait file (default: the shipped gait of --subject)")
+    p.add_argument("--epsilon", type=_positive_float, help="output-zeroing gain scale ε, s (default: the gait's)")
+    p.add_argument("--accuracy", type=_positive_float, default=1e-8, help="integrator accuracy (default 1e-8)")
+    p.add_argument("--fd-step", type=_positive_float, default=1e-4, help="central-difference step (default 1e-4)")
+    p.add_argument("--newton-steps", type=int, choices=range(0, 11), default=2, metavar="0..10",
+                   help="chord-Newton refinement steps of the fixed point (default 2)")
+    p.add_argument("--fd-check", action="store_true", help="also a 10x larger step (doubles the cost)")
     p = command("simulate", cmd_simulate, "closed-loop walking of one subject and controller")
     p.add_argument("--controller", choices=("sensor", "no-sensor", "pd"), default="sensor")
     p.add_argument("--steps", type=_positive_int, default=8, help="step cycles to walk")
@@ -388,8 +396,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("experiment", cmd_experiment, "the main job: both subjects x three controllers, Table I and figures",
                 subject=False)
     p.add_argument("--out", default="results", help="output folder (default: results)")
-    p.add_argument("--cycles", type=_positive_int, default=8, help="analysed step cycles per run (default 8, the paper's)")
-    p.add_argument("--quick", action="store_true", help="1 analysed step cycle per run (a smoke test)")
+    p.add_argument("--cycles", type=_positive_int, help="analysed step cycles per run (default 8, the paper's; --quick: 1)")
+    p.add_argument("--quick", action="store_true", help="1 analysed step cycle per run unless --cycles (a smoke test)")
     p = command("robustness", cmd_robustness, "the fault campaign: faults x controllers x subjects", subject=False)
     p.add_argument("--out", default="results", help="output folder for robustness.md/.csv (default: results)")
     p.add_argument("--cycles", type=_positive_int, help="analysed step cycles per run (default 8; --quick: 1)")

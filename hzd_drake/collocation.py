@@ -44,7 +44,7 @@ from hzd_drake.human_data import JOINTS, HumanData, domain_segment, fit_domains
 from hzd_drake.hybrid import HybridSystem, six_domain_walk
 from hzd_drake.model import CONTACT_POINTS, Model
 from hzd_drake.node_dynamics import NodeFunctions, complex_step
-from hzd_drake.outputs import hip_velocity_coefficients, output_names
+from hzd_drake.outputs import OutputZeroingGains, hip_velocity_coefficients, output_names
 from hzd_drake.phase import PROSTHESIS_ANGLES, STATE_PHASE_DOMAINS, AngleMap, delta_row
 from hzd_drake.subject import Subject
 
@@ -305,7 +305,8 @@ class GaitProgram:
             q, v, a = Z[:n], Z[n : 2 * n], Z[2 * n : 3 * n]
             return q, v, a, Z[3 * n : 3 * n + na].reshape(n2, degree + 1, -1), Z[3 * n + na :]
 
-        kp, kd = self.options.output_epsilon**-2, 2.0 / self.options.output_epsilon
+        gains = OutputZeroingGains(self.options.output_epsilon)
+        kp, kd = gains.k_p, gains.k_d
         for k in range(self.options.nodes):
             def held(Z, k=k):
                 q, v, a, al, par = unpack(Z)
@@ -333,7 +334,7 @@ class GaitProgram:
         if dv.v_hip.size:
             h = hip_velocity_coefficients(self.angles.lengths) @ self.angles.rows(PROSTHESIS_ANGLES)
             self.prog.AddLinearEqualityConstraint(np.append(h, -1.0)[None, :], [0.0], np.append(dv.v[0], dv.v_hip))
-            k1 = 1.0 / self.options.output_epsilon
+            k1 = gains.k
             for k in range(self.options.nodes):
                 self.prog.AddLinearEqualityConstraint(np.concatenate([h, k1 * h, [-k1]])[None, :], [0.0],
                                                       np.concatenate([dv.a[k], dv.v[k], dv.v_hip]))

@@ -311,26 +311,35 @@ class Gait:
         def put(variables, values):
             x[prog.FindDecisionVariableIndices(list(np.ravel(variables)))] = np.ravel(values)
 
-        for name, alpha in program.alpha.items():
-            put(alpha, self.segment_alpha[name])
         for dv in program.domains:
             d = self.domains[dv.name]
             for variables, values in ((dv.q, d.q), (dv.v, d.v), (dv.a, d.a), (dv.u, d.u / U_SCALE),
-                                      (dv.lam, d.lam / F_SCALE), ([dv.T], [d.duration])):
+                                      (dv.lam, d.lam / F_SCALE)):
                 put(variables, values)
+        self.put_parameters(program, put)
+        if np.isnan(x).any():
+            raise ValueError(f"the gait leaves {int(np.isnan(x).sum())} decision variable(s) of the program unset")
+        return x
+
+    def put_parameters(self, program: GaitProgram, put) -> None:
+        """Hand ``put(variables, values)`` the mesh-independent decision values: durations,
+        v_hip^d, impulses, α and the segments' (δ⁰, δᶠ) — shared by ``decision_vector`` and the
+        mesh-refinement guess (``gait_optimization.guess_from_gait``)."""
+        for dv in program.domains:
+            d = self.domains[dv.name]
+            put([dv.T], [d.duration])
             if dv.v_hip.size:
                 put(dv.v_hip, [d.v_hip])
             if dv.name in program.impulses:
                 put(program.impulses[dv.name], d.impulse / IMPULSE_SCALE)
+        for name, alpha in program.alpha.items():
+            put(alpha, self.segment_alpha[name])
         for name, phase in program.segment_phase.items():
             # The segment's (δ⁰, δᶠ) from its first domain's δ and τ ranges (τ is affine in δ).
             d = next(d for d in self.domains.values() if d.segment == name)
             (lo, hi), (t_lo, t_hi) = d.phase_range, d.tau_range
             span = (hi - lo) / (t_hi - t_lo)
             put(phase, (lo - t_lo * span, lo - t_lo * span + span))
-        if np.isnan(x).any():
-            raise ValueError(f"the gait leaves {int(np.isnan(x).sum())} decision variable(s) of the program unset")
-        return x
 
     def _check_matches(self, program: GaitProgram) -> None:
         """Refuse a program of another mesh, cycle or contact layout than the gait's."""

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.solvers import IpoptSolver, SnoptSolver, SolverOptions
 
-from hzd_drake.collocation import F_SCALE, IMPULSE_SCALE, U_SCALE, GaitProgram
+from hzd_drake.collocation import F_SCALE, U_SCALE, GaitProgram
 from hzd_drake.domain_dynamics import constraint_jacobian
 from hzd_drake.human_data import DOMAIN_PERCENT, JOINTS
 from hzd_drake.phase import delta_row
@@ -246,18 +246,7 @@ def guess_from_gait(program: GaitProgram, gait) -> np.ndarray:
         put(dv.u, linear(d.u) / U_SCALE)
         if d.lam.size:
             put(dv.lam, linear(d.lam) / F_SCALE)
-        put([dv.T], [d.duration])
-        if dv.v_hip.size:
-            put(dv.v_hip, [d.v_hip])
-        if dv.name in program.impulses:
-            put(program.impulses[dv.name], d.impulse / IMPULSE_SCALE)
-    for name, alpha in program.alpha.items():
-        put(alpha, gait.segment_alpha[name])
-    for name, phase in program.segment_phase.items():
-        d = next(d for d in gait.domains.values() if d.segment == name)
-        (lo, hi), (t_lo, t_hi) = d.phase_range, d.tau_range
-        span = (hi - lo) / (t_hi - t_lo)
-        put(phase, (lo - t_lo * span, lo - t_lo * span + span))
+    gait.put_parameters(program, put)
     return x
 
 

@@ -323,6 +323,24 @@ def test_commands_refuse_bad_gait_files(capsys, bad_gait, command, subject, kind
     certify.assert_not_called()
 
 
+@pytest.mark.parametrize("option, value", [("--fd-step", "0"), ("--accuracy", "-1e-8"), ("--epsilon", "nan"),
+                                           ("--newton-steps", "11")])
+def test_stability_refuses_bad_settings_before_certifying(capsys, option, value):
+    with mock.patch("hzd_drake.stability.certify") as certify:
+        assert_refused(capsys, option, "stability", option, value)
+    certify.assert_not_called()
+
+
+def test_stability_passes_its_settings_to_certify(capsys):
+    with mock.patch("hzd_drake.stability.certify", side_effect=RuntimeError("stop")) as certify, \
+            pytest.raises(RuntimeError, match="stop"):
+        main(["stability", "--epsilon", "0.04", "--fd-step", "2e-4", "--newton-steps", "0", "--fd-check"])
+    settings = certify.call_args.kwargs
+    assert (settings["epsilon"], settings["fd_step"], settings["newton_steps"], settings["check_fd_step"]) == \
+        (0.04, 2e-4, 0, True)
+    assert settings["accuracy"] == 1e-8
+
+
 def test_commands_refuse_a_missing_gait_file(capsys, tmp_path):
     absent = tmp_path / "absent.json"
     assert_refused(capsys, f"cannot read gait file {absent}", "simulate", "--gait", absent)

@@ -3,7 +3,7 @@
 (No ``from __future__ import annotations``: ``yaml_config.load_strict`` reads the real field types.)
 
 ``hzd_drake/config/controller.yaml`` is read strictly (``yaml_config.load_strict``) into
-:class:`ControllerConfig`; every key must be present (the NaN placeholders below are never used).
+:class:`ControllerConfig`; every key must be present (the fields have no defaults).
 """
 
 import contextlib
@@ -22,36 +22,33 @@ SOLVERS = ("osqp", "clarabel")
 class ControllerConfig:
     """The fields are documented in ``controller.yaml``."""
 
-    rate_hz: float = math.nan
-    clf_epsilon: float = math.nan
-    clf_q: float = math.nan
-    k_p: float = math.nan
-    k_d: float = math.nan
-    k_ya: float = math.nan
-    k_v: float = math.nan
-    sigma: float = math.nan
-    w_qdd: float = math.nan
-    w_u: float = math.nan
-    w_lambda: float = math.nan
-    w_zeta: float = math.nan
-    rho: float = math.nan
-    holonomic_weight: float = math.nan
-    solver: str = ""
-    pd_kp: float = math.nan
-    pd_kd: float = math.nan
-    pd_kv: float = math.nan
-    damping: float = math.nan
-    max_abs_angle: float = math.nan
-    max_abs_rate: float = math.nan
-    max_abs_velocity: float = math.nan
-    max_abs_force: float = math.nan
-    max_abs_moment: float = math.nan
+    rate_hz: float
+    clf_epsilon: float
+    clf_q: float
+    k_p: float
+    k_d: float
+    k_ya: float
+    k_v: float
+    sigma: float
+    w_qdd: float
+    w_u: float
+    w_lambda: float
+    w_zeta: float
+    rho: float
+    holonomic_weight: float
+    solver: str
+    pd_kp: float
+    pd_kd: float
+    pd_kv: float
+    damping: float
+    max_abs_angle: float
+    max_abs_rate: float
+    max_abs_velocity: float
+    max_abs_force: float
+    max_abs_moment: float
 
     def __post_init__(self):
-        # Placeholders are NaN; only a loaded (or replaced) config is checked.
         numbers = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.type is float}
-        if all(math.isnan(x) for x in numbers.values()):
-            return
         bad = [f"{name} = {x}" for name, x in numbers.items()
                if not (math.isfinite(x) and (x > 0 if name in POSITIVE else x >= 0))]
         if bad:

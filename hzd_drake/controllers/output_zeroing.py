@@ -36,26 +36,7 @@ from hzd_drake.controllers.human import affine_dynamics
 from hzd_drake.domain_dynamics import input_matrix
 from hzd_drake.hybrid import ACTUATORS, HybridSystem, six_domain_walk
 from hzd_drake.model import Model
-
-
-@dataclass(frozen=True)
-class OutputZeroingGains:
-    """ε of the gains (module docstring); ε = 0.05 s: 20 rad/s, a time constant 2.6 times
-    shorter than the shortest domain (rhs, ~0.13 s), so the outputs settle within a domain."""
-
-    epsilon: float = 0.05
-
-    @property
-    def k(self) -> float:
-        return 1.0 / self.epsilon
-
-    @property
-    def k_p(self) -> float:
-        return 1.0 / self.epsilon**2
-
-    @property
-    def k_d(self) -> float:
-        return 2.0 / self.epsilon
+from hzd_drake.outputs import OutputZeroingGains
 
 
 @dataclass(frozen=True)
