@@ -165,6 +165,7 @@ class GaitProgram:
             self._add_contact_forces(dv)
             self._add_clearance(dv)
             self._add_guard(dv)
+            self._add_unloading(dv)
             self._add_reset(dv, nxt, periodic=nxt is self.domains[0])
             self._add_bounds(dv)
             self._add_cost(dv)
@@ -401,9 +402,8 @@ class GaitProgram:
         rows = self._contact_rows(dv)
         for k in range(self.options.nodes):
             self._add_cone(dv.lam[k, : len(rows)], rows)
-        guard = self.system.outgoing(dv.name).guard
-        lifting = guard.point if guard.kind != "height" else None
-        loaded = [i for i, (point, axis) in enumerate(rows) if axis == "z" and point != lifting]
+        leaving = self._leaving(dv)
+        loaded = [i for i, (point, axis) in enumerate(rows) if axis == "z" and point not in leaving]
         floor = self.options.min_normal_force_fraction * self.model.total_mass() * GRAVITY / F_SCALE
         self.prog.AddBoundingBoxConstraint(floor, np.inf, dv.lam[:, loaded])
 
@@ -454,11 +454,25 @@ class GaitProgram:
                                     [-self.options.strike_speed_mps], np.concatenate([dv.q[last], dv.v[last]]),
                                     description=f"strike_speed_{dv.name}")
             return
-        lifting = dv.lam[:, dv.rows.index((guard.point, "z"))]
-        self.prog.AddBoundingBoxConstraint(0.0, 0.0, lifting[last])
+        self.prog.AddBoundingBoxConstraint(0.0, 0.0, dv.lam[last, dv.rows.index((guard.point, "z"))])
+
+    def _add_unloading(self, dv: DomainVariables) -> None:
+        """Every contact that leaves at the domain's end — the one a force guard lifts, or the
+        one a strike releases (rhs, lhs: the trailing toe) — carries at least the falling margin
+        f·m·g·(1 − s) before the last node (f = ``lift_force_fraction``, s the node's place in
+        the domain): its load comes down to zero, it does not dip to zero early."""
+        last = self.options.nodes - 1
         weight = self.model.total_mass() * GRAVITY / F_SCALE
         margin = self.options.lift_force_fraction * weight * (1.0 - dv.node_fraction[:last])
-        self.prog.AddBoundingBoxConstraint(margin, np.full(last, np.inf), lifting[:last])
+        for point in self._leaving(dv):
+            load = dv.lam[:last, dv.rows.index((point, "z"))]
+            self.prog.AddBoundingBoxConstraint(margin, np.full(last, np.inf), load)
+
+    def _leaving(self, dv: DomainVariables) -> list[str]:
+        """The contacts of ``dv`` not in the next domain (lifted by a force guard or released by
+        a strike); for a two-point sole, the point that carries the z row."""
+        following = self.system.domain(self.system.outgoing(dv.name).target).contacts
+        return [p for p in dv.contacts if p not in following and (p, "z") in dv.rows]
 
     def _add_reset(self, dv: DomainVariables, nxt: DomainVariables, periodic: bool) -> None:
         """Δ_e between the last node of v and the first of v⁺; the cycle closes up to the
@@ -531,25 +545,26 @@ class GaitProgram:
             self.prog.AddQuadraticErrorCost(weight / 2.0 * np.eye(human.size), human, alpha.ravel())
 
     def _add_cost(self, dv: DomainVariables) -> None:
-        """Simpson's rule of ∫ Σ((θᵢ − B(α^H, τ))/σ)² + |u/u_ref|² dt (§III), node by node."""
+        """Simpson's rule of ∫ Σ((θᵢ − B(α^H, τ))/σ)² + |u/u_ref|² over each domain's normalized
+        time s ∈ [0, 1], weighted by the domain's human-data duration (§III, node by node).
+        Why not dt: the domain durations are decision variables, and ∫ dt rewards a short
+        domain for being short — from the seed, the solver drove most domains to their lower
+        duration bound (strides of 0.84–0.96 s against the data's 1.15 s)."""
         o, n = self.options, self.model.num_positions
         human = self.fits[dv.segment].alpha
         S = self.angles.rows(JOINTS)
         u_weight = (U_SCALE / o.torque_reference_nm) ** 2
         params = self._phase_variables(dv)
-        time_based = dv.segment not in self.segment_phase
-        duration = [d.name for d in self._segment_domains(dv.segment)].index(dv.name) if time_based else len(params)
-        extra = [] if time_based else [dv.T]
+        h = self.nominal_duration(dv.name) / o.intervals
         for k in range(o.nodes):
-            weight = (1.0 if k in (0, o.nodes - 1) else (4.0 if k % 2 else 2.0)) / 6.0
+            weight = h * (1.0 if k in (0, o.nodes - 1) else (4.0 if k % 2 else 2.0)) / 6.0
 
             def cost(Z, k=k, weight=weight):
                 q, u, rest = Z[:n], Z[n : n + 6], Z[n + 6 :]
-                s = self.phase_terms(dv, k, q, q, q, rest[: len(params)])[0]
+                s = self.phase_terms(dv, k, q, q, q, rest)[0]
                 error = (S @ q - bernstein(human, s)) / o.angle_sigma_rad
-                h = rest[duration] / o.intervals
-                return (weight * h * ((error**2).sum(0) + u_weight * (u**2).sum(0)))[None, :]
+                return (weight * ((error**2).sum(0) + u_weight * (u**2).sum(0)))[None, :]
 
             f = complex_step(cost)
-            self.prog.AddCost(lambda z, f=f: f(z)[0], np.concatenate([dv.q[k], dv.u[k], params, extra]),
+            self.prog.AddCost(lambda z, f=f: f(z)[0], np.concatenate([dv.q[k], dv.u[k], params]),
                               description=f"cost_{dv.name}[{k}]")

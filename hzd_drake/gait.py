@@ -650,12 +650,17 @@ def _options(doc: _Fields) -> GaitOptions:
     return GaitOptions(**special, **numbers)
 
 
+TAU_TOLERANCE = 1e-6
+"""How far a domain's τ range may leave [0, 1]: the NLP holds τ's bounds to its constraint
+tolerance, and a state-based τ at the first node is computed from the node's state."""
+
+
 def _domain(doc: _Fields, name: str, nodes: int, n: int, nu: int) -> DomainTrajectory:
     segment, _ = hd.domain_segment(name)
     if doc.string("segment") != segment.name:
         doc.fail(f"'{doc.where}.segment' is {doc.string('segment')!r}, expected {segment.name!r}")
-    tau_range = tuple(doc.array("tau_range", (2,)))
-    if not -1e-9 <= tau_range[0] < tau_range[1] <= 1.0 + 1e-9:
+    tau_range = tuple(float(x) for x in doc.array("tau_range", (2,)))
+    if not -TAU_TOLERANCE <= tau_range[0] < tau_range[1] <= 1.0 + TAU_TOLERANCE:
         doc.fail(f"'{doc.where}.tau_range' must be an increasing part of [0, 1], got {list(tau_range)}")
     duration = doc.number("duration_s")
     if duration <= 0:

@@ -204,6 +204,10 @@ def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 
         options.SetOption(sid, "Major optimality tolerance", optimality_tolerance)
         options.SetOption(sid, "Major feasibility tolerance", 0.1 * tolerance)
         options.SetOption(sid, "Iterations limit", 10**7)
+        # SNOPT's own workspace estimate fell short on the 8-interval mesh (exit 83, "not enough
+        # integer storage", drake#23032); Drake ≥ 1.42 honours these.
+        options.SetOption(sid, "Total integer workspace", 10**7)
+        options.SetOption(sid, "Total real workspace", 10**7)
         if verbose:
             options.SetOption(sid, "Print file", "/dev/stdout")
     start = time.perf_counter()

@@ -2,7 +2,18 @@
 eq. (1) in the current domain, one witness function per guard S_e leaving it, and the reset
 Δ_e as an unrestricted update that also switches the domain.
 
-State: continuous (q, q̇); discrete [domain index]; abstract: the tuple of ``Transition``s so far.
+A strike may be put on the domain's clock (``clock_strikes``: domain → duration): the domain then
+ends when it has lasted its duration, and the reset puts the striking point on the ground. Why:
+the optimum lands the toe tangentially at the end of the clock-driven double-support domains rhs
+and lhs (ż = 0 at the strike, docs/findings.md §3; with an impulse the released trailing toe
+would be driven into the ground) — a touch, not a crossing. On the closed loop the toe then dipped
+3 µm below the ground within one integration step and rose again, the witness saw no sign
+change, and the domain ran on past its Bézier; a strike 20 µm above the ground came 7 ms early
+with velocity jumps of 1.3 rad/s. On the clock, the strike comes where the gait put it, and the
+map stays smooth. A lift never goes on the clock: a contact cannot pull.
+
+State: continuous (q, q̇); discrete [domain index], [entry time of the domain]; abstract: the
+tuple of ``Transition``s so far.
 Ports: input "u" (the six actuator torques), outputs "state" (q, q̇), "domain" (index into
 ``system.domains``) and "contact_forces" (λ_x, λ_z per point of CONTACT_POINTS, zero when free).
 """
@@ -36,12 +47,17 @@ class Transition:
 class HybridModel(LeafSystem):
     """Exact multi-domain hybrid model of ``model`` on the cycle ``system`` (paper §II)."""
 
-    def __init__(self, model: Model, system: HybridSystem):
+    def __init__(self, model: Model, system: HybridSystem, clock_strikes: dict[str, float] | None = None):
         super().__init__()
         self.model, self.system = model, system
+        self.clock_strikes = dict(clock_strikes or {})
+        for name in self.clock_strikes:
+            if system.outgoing(name).guard.kind != "height":
+                raise ValueError(f"only a strike can go on the clock; {name} ends on {system.outgoing(name).guard.describe()}")
         self.nq, self.nv = model.plant.num_positions(), model.plant.num_velocities()
         self.DeclareContinuousState(self.nq, self.nv, 0)
         self.DeclareDiscreteState(1)
+        self.DeclareDiscreteState(1)  # entry time
         self.DeclareAbstractState(AbstractValue.Make(()))
         self.DeclareVectorInputPort("u", len(ACTUATORS))
         self.DeclareVectorOutputPort("state", self.nq + self.nv, self._calc_state, {self.xc_ticket()})
@@ -52,7 +68,7 @@ class HybridModel(LeafSystem):
                 self.MakeWitnessFunction(
                     f"{e.source}->{e.target}: {e.guard.describe()}",
                     WitnessFunctionDirection.kPositiveThenNonPositive,
-                    partial(self._guard, e),
+                    partial(self.guard_value, e),
                     UnrestrictedUpdateEvent(partial(self._on_guard, e)),
                 )
             ]
@@ -60,13 +76,15 @@ class HybridModel(LeafSystem):
         }
 
     # -- state access ---------------------------------------------------------------------------
-    def set_state(self, context, q, v, domain: str) -> None:
-        """Initial (q, q̇) in ``domain``; the caller makes it consistent (see ``domain_dynamics``)."""
+    def set_state(self, context, q, v, domain: str, entry_time: float = 0.0) -> None:
+        """Initial (q, q̇) in ``domain``, entered at ``entry_time``; the caller makes it consistent
+        (see ``domain_dynamics``)."""
         context.SetContinuousState(np.concatenate([q, v]))
-        context.SetDiscreteState(np.array([self.system.index(domain)], float))
+        context.SetDiscreteState(0, np.array([self.system.index(domain)], float))
+        context.SetDiscreteState(1, np.array([entry_time], float))
 
     def domain_name(self, context) -> str:
-        return self.system.domains[int(context.get_discrete_state_vector()[0])].name
+        return self.system.domains[int(context.get_discrete_state(0).get_value()[0])].name
 
     def transitions(self, context) -> tuple[Transition, ...]:
         return context.get_abstract_state(0).get_value()
@@ -85,17 +103,21 @@ class HybridModel(LeafSystem):
     def DoGetWitnessFunctions(self, context):
         return self._witnesses[self.domain_name(context)]
 
-    def _guard(self, edge: Edge, context) -> float:
+    def guard_value(self, edge: Edge, context) -> float:
+        """S_e at ``context``: positive inside the source domain, zero on the guard."""
+        if edge.source in self.clock_strikes:
+            return self.clock_strikes[edge.source] - (context.get_time() - context.get_discrete_state(1).get_value()[0])
         q, v, u = self._qvu(context)
         return dd.guard_value(self.model, edge, self.system.domain(edge.source), q, v, u)
 
     def _on_guard(self, edge: Edge, context, event, state) -> None:
         q, v, u = self._qvu(context)
         log = list(self.transitions(context))
-        log.append(Transition(context.get_time(), edge.source, edge.target, self._guard(edge, context)))
+        log.append(Transition(context.get_time(), edge.source, edge.target, self.guard_value(edge, context)))
         q, v, name = self._switch(edge, q, v, u, log, context.get_time())
         state.get_mutable_continuous_state().get_mutable_vector().SetFromVector(np.concatenate([q, v]))
         state.get_mutable_discrete_state().get_mutable_vector(0).SetAtIndex(0, self.system.index(name))
+        state.get_mutable_discrete_state().get_mutable_vector(1).SetAtIndex(0, context.get_time())
         state.get_mutable_abstract_state(0).set_value(tuple(log))
 
     def _switch(self, edge: Edge, q, v, u, log: list, time: float):
@@ -109,7 +131,8 @@ class HybridModel(LeafSystem):
             q = dd.place_on_ground(self.model, target.contacts, q)
             v = dd.constrained_velocity(self.model, target.contacts, q, v)
             edge = self.system.outgoing(target.name)
-            value = dd.guard_value(self.model, edge, target, q, v, u)
+            value = (self.clock_strikes[target.name] if target.name in self.clock_strikes
+                     else dd.guard_value(self.model, edge, target, q, v, u))
             if value > 0.0:
                 return q, v, target.name
             log.append(Transition(time, edge.source, edge.target, value))
@@ -120,7 +143,7 @@ class HybridModel(LeafSystem):
         output.SetFromVector(context.get_continuous_state_vector().CopyToVector())
 
     def _calc_domain(self, context, output):
-        output.SetFromVector(context.get_discrete_state_vector().CopyToVector())
+        output.SetFromVector(context.get_discrete_state(0).get_value())
 
     def _calc_forces(self, context, output):
         q, v, u = self._qvu(context)

@@ -41,6 +41,7 @@ from hzd_drake.controllers.output_zeroing import OutputZeroingController, Output
 from hzd_drake.hybrid import ACTUATORS, HybridSystem, six_domain_walk
 from hzd_drake.hybrid_model import HybridModel, Transition, make_simulator
 from hzd_drake.model import Model
+from hzd_drake.phase import TIME_PHASE_DOMAINS
 
 SECTION = "rhs"
 FORWARD = "q_x"
@@ -79,17 +80,22 @@ class ClosedLoop:
     ``accuracy`` is the error-controlled RK5 integrator's target; ``witness_accuracy`` sets the
     context accuracy that Drake's witness isolation reads (isolation window 0.01·witness_accuracy s;
     ``hybrid_model.make_simulator``); a run stops as diverged beyond ``max_speed`` (no gait joint
-    or body moves faster than ~10 rad/s or m/s).
+    or body moves faster than ~10 rad/s or m/s). With ``clock_strikes`` the strikes that end the
+    clock-driven domains (rhs, lhs: the toe) come on the clock, after the gait's duration of the
+    domain (``hybrid_model`` docstring: the optimum's toe strike is tangential).
     """
 
     def __init__(self, model: Model, gait, *, system: HybridSystem | None = None,
                  gains: OutputZeroingGains | None = None, accuracy: float = 1e-8,
-                 witness_accuracy: float = 1e-10, max_step: float = 1e-2, max_speed: float = 50.0):
+                 witness_accuracy: float = 1e-10, max_step: float = 1e-2, max_speed: float = 50.0,
+                 clock_strikes: bool = True):
         self.model, self.system = model, six_domain_walk() if system is None else system
         self.accuracy, self.witness_accuracy, self.max_step = accuracy, witness_accuracy, max_step
         self.max_speed = max_speed
         builder = DiagramBuilder()
-        self.hybrid = builder.AddSystem(HybridModel(model, self.system))
+        timed = {d: float(gait.duration[d]) for d in TIME_PHASE_DOMAINS
+                 if clock_strikes and self.system.outgoing(d).guard.kind == "height"}
+        self.hybrid = builder.AddSystem(HybridModel(model, self.system, timed))
         self.controller = builder.AddSystem(OutputZeroingController(model, gait, gains, self.system))
         builder.Connect(self.hybrid.GetOutputPort("state"), self.controller.GetInputPort("state"))
         builder.Connect(self.hybrid.GetOutputPort("domain"), self.controller.GetInputPort("domain"))
@@ -161,8 +167,7 @@ class _EntryMonitor:
             self.failure = (f"diverging in {domain} at t = {root.get_time():.4f} s: "
                             f"max |q̇| = {np.max(np.abs(x[nq:])):.1f} > {self.max_speed:g}")
         elif domain == self.source.name:
-            u = loop.hybrid.GetInputPort("u").Eval(context)
-            self.reached = dd.guard_value(loop.model, self.edge, self.source, x[:nq], x[nq:], u) <= 0.0
+            self.reached = loop.hybrid.guard_value(self.edge, context) <= 0.0
         if not (self.reached or self.failure) and root.get_time() >= self.max_time:
             self.failure = f"no entry into {self.edge.target} within {self.max_time:.2f} s: still in {domain}"
         if self.reached or self.failure:

@@ -86,8 +86,35 @@ class GuardMarginTest(unittest.TestCase):
         heel, toe = (rts.lam[:, rts.rows.index((p, "z"))] for p in ("rh", "rt"))
         np.testing.assert_allclose([lower(v) for v in heel[:-1]], 0.1 * weight * (1 - rts.node_fraction[:-1]))
         np.testing.assert_allclose([lower(v) for v in toe], 0.05 * weight)
-        rhs = domains["rhs"]
-        np.testing.assert_allclose([lower(v) for v in rhs.lam[:, rhs.rows.index(("lt", "z"))]], 0.05 * weight)
+        rhs = domains["rhs"]  # the trailing toe, released by the toe strike, unloads like a lift …
+        released = rhs.lam[:-1, rhs.rows.index(("lt", "z"))]
+        np.testing.assert_allclose([lower(v) for v in released], 0.1 * weight * (1 - rhs.node_fraction[:-1]))
+        # … and the struck heel carries the floor
+        np.testing.assert_allclose([lower(v) for v in rhs.lam[:, rhs.rows.index(("rh", "z"))]], 0.05 * weight)
+
+
+class CostTest(unittest.TestCase):
+    """The §III cost is a quadrature over each domain's normalized time, weighted by the human
+    data's durations: stretching every domain's duration leaves it unchanged (a ∫ dt would grow
+    by the stretch — and did reward short domains, ``GaitProgram._add_cost``)."""
+
+    def test_cost_does_not_reward_short_domains(self):
+        from hzd_drake.gait_optimization import seed, set_initial_guess
+
+        program = GaitProgram(REFERENCE_SUBJECTS[1], subject_data(1), GaitOptions(intervals=1))
+        prog = program.prog
+        set_initial_guess(program, seed(program))
+        x = prog.GetInitialGuess(prog.decision_variables())
+        stretched = x.copy()
+        durations = prog.FindDecisionVariableIndices([dv.T for dv in program.domains])
+        stretched[durations] *= 1.3
+
+        def cost(z):
+            return sum(float(b.evaluator().Eval(prog.GetBindingVariableValues(b, z))[0]) for b in prog.GetAllCosts()
+                       if b.evaluator().get_description().startswith("cost_"))
+
+        self.assertGreater(cost(x), 1.0)
+        self.assertAlmostEqual(cost(stretched), cost(x), delta=1e-9 * cost(x))
 
 
 class CoarseSolveTest(unittest.TestCase):

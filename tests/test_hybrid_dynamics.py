@@ -213,5 +213,39 @@ class DomainSequenceTest(unittest.TestCase):
         self.assertTrue(0.0 < height < 1e-4, height)
 
 
+
+class ClockStrikeTest(unittest.TestCase):
+    """A strike on the domain's clock (``HybridModel(clock_strikes=...)``): the domain ends when
+    it has lasted its duration, counted from its entry, and the struck point is put on the ground."""
+
+    def run_rhs(self, duration, entry_time=0.0, until=0.03):
+        q = heel_strike_pose(MODEL)
+        q, v = dd.consistent_state(MODEL, WALK.domain("rhs"), q, MODEL.positions(q_x=1.0))
+        builder = DiagramBuilder()
+        hybrid = builder.AddSystem(HybridModel(MODEL, WALK, {"rhs": duration}))
+        sim = make_simulator(builder.Build(), accuracy=1e-7)
+        context = hybrid.GetMyMutableContextFromRoot(sim.get_mutable_context())
+        hybrid.get_input_port(0).FixValue(context, np.zeros(6))
+        hybrid.set_state(context, q, v, "rhs", entry_time)
+        sim.AdvanceTo(until)
+        return hybrid, context
+
+    def test_the_toe_strikes_on_the_clock_and_lands_on_the_ground(self):
+        # The physical toe strike of this walker comes at ~0.044 s (DomainSequenceTest): the
+        # clock ends rhs first, the toe still 1-2 cm up, and the reset puts it down.
+        for duration, entry in ((0.02, 0.0), (0.02, -0.005)):
+            hybrid, context = self.run_rhs(duration, entry)
+            first = hybrid.transitions(context)[0]
+            self.assertEqual((first.source, first.target), ("rhs", "rts"))
+            self.assertAlmostEqual(first.time, entry + duration, delta=1e-8)
+            self.assertEqual(hybrid.domain_name(context), "rts")
+            q = context.get_continuous_state_vector().CopyToVector()[:11]
+            np.testing.assert_allclose(MODEL.contact_positions(q, ("rh", "rt"))[:, 1], 0.0, atol=1e-9)
+
+    def test_a_lift_cannot_go_on_the_clock(self):
+        with self.assertRaisesRegex(ValueError, "only a strike"):
+            HybridModel(MODEL, WALK, {"rts": 0.1})
+
+
 if __name__ == "__main__":
     unittest.main()
