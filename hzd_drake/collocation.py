@@ -69,8 +69,8 @@ class GaitOptions:
     min_phase_span_fraction: float = 0.5  # of the human data's span: keeps ∂τ/∂δ bounded …
     min_phase_span: float = 0.03  # … and at least this (rad or m), where the data's is not positive
     alpha_weight: float = 0.01  # on Σ((α − α^H)/σ_θ)²: the nodes leave some α directions free
-    strike_speed_mps: float = 0.0  # a striking point lands at least this fast (``_add_guard``)
-    lift_force_fraction: float = 0.0  # × body weight: a lifting contact's load margin (``_add_guard``)
+    strike_speed_mps: float = 0.0  # a striking heel lands at least this fast (``_add_guard``)
+    lift_force_fraction: float = 0.03  # × body weight: a leaving contact's load margin (``_add_unloading``)
     min_normal_force_fraction: float = 0.0  # × body weight: every other contact's (``_add_contact_forces``)
     output_epsilon: float = 0.05  # s: output dynamics held at the nodes (``_add_outputs``)
     swing_clearance_m: float = 0.02  # mid-swing height of the swinging sole (``_add_clearance``)
@@ -438,35 +438,38 @@ class GaitProgram:
         return 0 if (soles - on) & before else 1
 
     def _add_guard(self, dv: DomainVariables) -> None:
-        """The domain ends on its guard, crossing it: the striking point's height is zero at the
-        last node and it moves down at ``strike_speed_mps`` or faster; or the lifting contact's
-        normal force is zero at the last node and stays above the falling margin
-        f·m·g·(1 − s) before it (f = ``lift_force_fraction``, s the node's place in the domain).
-        Why: left to itself the optimum lands the toe tangentially (no impact loss) and lets the
-        heel's load dip to ~10 N mid-domain, so on the exact hybrid model the smallest error
-        either misses the toe strike (the domain runs on past its Bézier and diverges) or lifts
-        the heel half a domain early (docs/findings.md §3)."""
+        """The domain ends on its guard: the striking point's height is zero at the last node
+        (a lifting contact's load is zero there: ``_add_unloading``). A heel strike moves down at
+        ``strike_speed_mps`` or faster, so it is a crossing. Not a toe strike: it releases the
+        trailing toe, and any impulse at the front foot pushes that toe into the ground — every
+        positive speed was locally infeasible, and the optimum lands the toe tangentially
+        (``hybrid_model``: on the exact model those strikes come on the clock)."""
         guard = self.system.outgoing(dv.name).guard
+        if guard.kind != "height":
+            return
         last = self.options.nodes - 1
-        if guard.kind == "height":
-            self.prog.AddConstraint(self.functions.heights([guard.point]), [0.0], [0.0], dv.q[last])
+        self.prog.AddConstraint(self.functions.heights([guard.point]), [0.0], [0.0], dv.q[last])
+        if not self._leaving(dv):
             self.prog.AddConstraint(self.functions.vertical_velocity(guard.point), [-np.inf],
                                     [-self.options.strike_speed_mps], np.concatenate([dv.q[last], dv.v[last]]),
                                     description=f"strike_speed_{dv.name}")
-            return
-        self.prog.AddBoundingBoxConstraint(0.0, 0.0, dv.lam[last, dv.rows.index((guard.point, "z"))])
 
     def _add_unloading(self, dv: DomainVariables) -> None:
         """Every contact that leaves at the domain's end — the one a force guard lifts, or the
         one a strike releases (rhs, lhs: the trailing toe) — carries at least the falling margin
         f·m·g·(1 − s) before the last node (f = ``lift_force_fraction``, s the node's place in
-        the domain): its load comes down to zero, it does not dip to zero early."""
+        the domain): its load comes down, it does not dip to zero early. A lifted contact
+        carries nothing at the last node (its guard). A released toe may: the strike takes its
+        load; holding it to zero there too was locally infeasible (docs/findings.md §3)."""
         last = self.options.nodes - 1
         weight = self.model.total_mass() * GRAVITY / F_SCALE
         margin = self.options.lift_force_fraction * weight * (1.0 - dv.node_fraction[:last])
+        guard = self.system.outgoing(dv.name).guard
         for point in self._leaving(dv):
-            load = dv.lam[:last, dv.rows.index((point, "z"))]
-            self.prog.AddBoundingBoxConstraint(margin, np.full(last, np.inf), load)
+            load = dv.lam[:, dv.rows.index((point, "z"))]
+            self.prog.AddBoundingBoxConstraint(margin, np.full(last, np.inf), load[:last])
+            if guard.kind == "normal_force":
+                self.prog.AddBoundingBoxConstraint(0.0, 0.0, load[last])
 
     def _leaving(self, dv: DomainVariables) -> list[str]:
         """The contacts of ``dv`` not in the next domain (lifted by a force guard or released by

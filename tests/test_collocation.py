@@ -70,7 +70,7 @@ class GuardMarginTest(unittest.TestCase):
         program = GaitProgram(REFERENCE_SUBJECTS[1], subject_data(1), options)
         prog = program.prog
         strikes = [b for b in prog.GetAllConstraints() if b.evaluator().get_description().startswith("strike_speed_")]
-        self.assertEqual(sorted(b.evaluator().get_description()[13:] for b in strikes), ["lhl", "lhs", "rhl", "rhs"])
+        self.assertEqual(sorted(b.evaluator().get_description()[13:] for b in strikes), ["lhl", "rhl"])  # heel strikes only
         for b in strikes:
             np.testing.assert_array_equal(b.evaluator().upper_bound(), [-0.05])
         weight = program.model.total_mass() * 9.81 / 1000.0  # F_SCALE
@@ -89,6 +89,9 @@ class GuardMarginTest(unittest.TestCase):
         rhs = domains["rhs"]  # the trailing toe, released by the toe strike, unloads like a lift …
         released = rhs.lam[:-1, rhs.rows.index(("lt", "z"))]
         np.testing.assert_allclose([lower(v) for v in released], 0.1 * weight * (1 - rhs.node_fraction[:-1]))
+        uppers = [(b.evaluator().upper_bound(), [x.get_id() for x in b.variables()]) for b in prog.bounding_box_constraints()]
+        lifted = rts.lam[-1, rts.rows.index(("rh", "z"))].get_id()
+        self.assertEqual(min(up[ids.index(lifted)] for up, ids in uppers if lifted in ids), 0.0)  # the guard
         # … and the struck heel carries the floor
         np.testing.assert_allclose([lower(v) for v in rhs.lam[:, rhs.rows.index(("rh", "z"))]], 0.05 * weight)
 
