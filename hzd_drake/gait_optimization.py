@@ -214,12 +214,23 @@ def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 
     result = engine.Solve(program.prog, program.prog.GetInitialGuess(program.prog.decision_variables()), options)
     elapsed = time.perf_counter() - start
     details = result.get_solver_details()
-    status = str(details.ConvertStatusToString()) if solver == "ipopt" else f"info {details.info}"
+    status = str(details.ConvertStatusToString()) if solver == "ipopt" else _snopt_status(details.info)
     iterations = _ipopt_iterations(log.read()) if solver == "ipopt" else None  # SNOPT flushes its file late
     log.close()
     x = result.GetSolution()
     return SolveReport(solver, result.is_success(), status, iterations, elapsed, result.get_optimal_cost(),
                        max_violation(program, x), x)
+
+
+SNOPT_INFO = {1: "optimality conditions satisfied", 3: "requested accuracy could not be achieved",
+              13: "nonlinear infeasibilities minimized", 31: "iteration limit reached",
+              32: "major iteration limit reached", 41: "current point cannot be improved",
+              83: "not enough integer storage", 84: "not enough real storage"}
+"""The SNOPT 7 exit codes seen on this problem (SNOPT user's guide, §8.6)."""
+
+
+def _snopt_status(info: int) -> str:
+    return f"{SNOPT_INFO.get(info, 'exit')} (info {info})"
 
 
 def _ipopt_iterations(text: str) -> int | None:
