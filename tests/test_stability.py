@@ -151,6 +151,26 @@ class ClosedLoopRuns(Fixture):
         np.testing.assert_allclose(fine, coarse, atol=1e-3 * scale)
 
 
+class ShippedGaitCycle(unittest.TestCase):
+    """One cycle of subject 1's shipped gait on the exact model (the certificate's closed loop,
+    the toe strikes on the clock): all six domains in the cycle's order, each guard close to the
+    gait's own time, and back at rhs within the gait's mesh error of its start. The full
+    certificate (30-odd cycles, ~15 min) is ``hzd-drake stability``; its result is in
+    docs/findings.md §3."""
+
+    def test_one_cycle_returns_near_its_start(self):
+        model, gait = Model(SUBJECT), load_shipped_gait(1)
+        P = ReturnMap(ClosedLoop(model, gait, accuracy=1e-7), max_time=2.0 * gait.period)
+        z0 = P.project(P.to_section(*gait_state(model, gait)))
+        passage = P.cycle(z0)
+        self.assertEqual(passage.failure, "")
+        self.assertEqual(passage.domains, ["rhs", "rts", "rhl", "lhs", "lts", "lhl", "rhs"])
+        planned = np.cumsum([gait.domains[d].duration for d in passage.domains[:-1]])
+        np.testing.assert_allclose([t.time for t in passage.transitions], planned, atol=2e-3)
+        error = np.abs(P.end_state(passage) - z0).max()
+        self.assertLess(error, 1e-2)  # the certificate's fixed-point error here: 4.9e-3 (2-norm)
+
+
 class JacobianAndEigenvalues(unittest.TestCase):
     def test_linear_map(self):
         """x ↦ A x + b: central differences give A exactly (no truncation error), so the
