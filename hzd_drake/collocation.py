@@ -552,7 +552,7 @@ class GaitProgram:
         time s ∈ [0, 1], weighted by the domain's human-data duration (§III, node by node).
         Why not dt: the domain durations are decision variables, and ∫ dt rewards a short
         domain for being short — from the seed, the solver drove most domains to their lower
-        duration bound (strides of 0.84–0.96 s against the data's 1.15 s)."""
+        duration bound (strides of 0.84–0.96 s against the data's 1.12–1.16 s)."""
         o, n = self.options, self.model.num_positions
         human = self.fits[dv.segment].alpha
         S = self.angles.rows(JOINTS)
