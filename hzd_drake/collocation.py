@@ -65,6 +65,7 @@ class GaitOptions:
     torque_reference_nm: float = 50.0
     stride_time_s: float | None = None  # None: from the subject's leg length
     duration_bounds: tuple[float, float] = (0.5, 2.0)  # × the human-data durations
+    period_bounds: tuple[float, float] = (0.5, 2.0)  # × the stride time (``_add_period``); default: off
     min_phase_increase: float = 1e-3
     min_phase_span_fraction: float = 0.5  # of the human data's span: keeps ∂τ/∂δ bounded …
     min_phase_span: float = 0.03  # … and at least this (rad or m), where the data's is not positive
@@ -170,6 +171,7 @@ class GaitProgram:
             self._add_bounds(dv)
             self._add_cost(dv)
         self.prog.AddBoundingBoxConstraint(0.0, 0.0, self.domains[0].q[0, self.model.index("q_x")])
+        self._add_period()
         self._add_bezier_regularization()
 
     # -- variables -------------------------------------------------------------------------------
@@ -517,6 +519,17 @@ class GaitProgram:
         low, high = self.options.duration_bounds
         nominal = self.nominal_duration(dv.name)
         self.prog.AddBoundingBoxConstraint(low * nominal, high * nominal, dv.T)
+
+    def _add_period(self) -> None:
+        """The stride lasts ``period_bounds`` × ``stride_time``. Why: the cost is a quadrature
+        over normalized time (``_add_cost``), so nothing else sets the pace; left free, the
+        strides came out 1.5–1.9 s against the data's 1.1 s. The default (0.5, 2) is what the
+        duration bounds imply anyway: a tighter pace moved the shipped gaits too far for one
+        warm-started SNOPT solve (docs/findings.md §3)."""
+        low, high = self.options.period_bounds
+        durations = np.array([dv.T for dv in self.domains])
+        self.prog.AddLinearConstraint(np.ones((1, len(durations))), [low * self.stride_time()],
+                                      [high * self.stride_time()], durations)
 
     def nominal_duration(self, name: str) -> float:
         """The human data's share of the stride for this domain (§III: 12/19/19/12/19/19 %)."""

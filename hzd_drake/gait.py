@@ -17,7 +17,8 @@ File format ``hzd-drake-gait``, version 1 (JSON; arrays are nested lists, row = 
                       {kind: "file", name, path (absolute), sha256}; sha256 of the file's bytes
     options           the ``collocation.GaitOptions`` fields (angle_sigma_rad [rad],
                       torque_reference_nm [N·m], stride_time_s [s] or null, duration_bounds
-                      [× nominal duration], min_phase_increase [phase-variable units])
+                      [× nominal duration], period_bounds [× stride time], min_phase_increase
+                      [phase-variable units])
     solver            {name, status, success, iterations (or null), solve_time_s [s], cost [–]}
     max_constraint_violation   re-evaluated at the stored values, in each constraint's units
     units             the unit of every stored quantity (the table below), for the reader
@@ -635,12 +636,13 @@ def _options(doc: _Fields) -> GaitOptions:
     for integer in ("intervals", "degree"):
         if not isinstance(doc.raw(integer), int) or isinstance(doc.raw(integer), bool) or doc.raw(integer) < 1:
             doc.fail(f"'options.{integer}' must be a positive integer, got {doc.raw(integer)!r}")
-    bounds = doc.array("duration_bounds", (2,))
-    if not 0 < bounds[0] < bounds[1]:
-        doc.fail(f"'options.duration_bounds' must be increasing and > 0, got {bounds.tolist()}")
     special = {"intervals": doc.raw("intervals"), "degree": doc.raw("degree"),
-               "stride_time_s": doc.number("stride_time_s", optional=True),
-               "duration_bounds": (float(bounds[0]), float(bounds[1]))}
+               "stride_time_s": doc.number("stride_time_s", optional=True)}
+    for name in ("duration_bounds", "period_bounds"):
+        bounds = doc.array(name, (2,))
+        if not 0 < bounds[0] < bounds[1]:
+            doc.fail(f"'options.{name}' must be increasing and > 0, got {bounds.tolist()}")
+        special[name] = (float(bounds[0]), float(bounds[1]))
     numbers = {name: doc.number(name) for name in names if name not in special}
     for name, value in numbers.items():
         if value < 0:

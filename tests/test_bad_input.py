@@ -261,6 +261,8 @@ GAIT_CASES = {
     "negative option": (_put("options", "angle_sigma_rad", -0.1), "'options.angle_sigma_rad' must be ≥ 0, got -0.1"),
     "decreasing duration bounds": (_put("options", "duration_bounds", [2.0, 0.5]),
                                    "'options.duration_bounds' must be increasing"),
+    "decreasing period bounds": (_put("options", "period_bounds", [1.1, 0.9]),
+                                 "'options.period_bounds' must be increasing"),
 }
 
 

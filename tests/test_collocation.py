@@ -96,6 +96,16 @@ class GuardMarginTest(unittest.TestCase):
         np.testing.assert_allclose([lower(v) for v in rhs.lam[:, rhs.rows.index(("rh", "z"))]], 0.05 * weight)
 
 
+class PeriodTest(unittest.TestCase):
+    def test_the_stride_lasts_period_bounds_times_the_stride_time(self):
+        program = GaitProgram(REFERENCE_SUBJECTS[1], subject_data(1), GaitOptions(intervals=1, period_bounds=(0.8, 1.2)))
+        durations = {dv.T.get_id() for dv in program.domains}
+        (period,) = [b for b in program.prog.linear_constraints() if {v.get_id() for v in b.variables()} == durations]
+        np.testing.assert_array_equal(period.evaluator().GetDenseA(), np.ones((1, 6)))
+        np.testing.assert_allclose([period.evaluator().lower_bound()[0], period.evaluator().upper_bound()[0]],
+                                   [0.8 * program.stride_time(), 1.2 * program.stride_time()])
+
+
 class CostTest(unittest.TestCase):
     """The §III cost is a quadrature over each domain's normalized time, weighted by the human
     data's durations: stretching every domain's duration leaves it unchanged (a ∫ dt would grow
