@@ -186,7 +186,11 @@ def cmd_optimize(args) -> None:
     out = _output(args.out or f"{subject.name}_gait.json", "--out")
     data = hd.load_human_data(args.human_data) if args.human_data else hd.subject_data(_data_set_number(subject))
     warm = Gait.load(args.warm_start, subject) if args.warm_start else None  # mesh refinement from a file
-    gait, stages = optimize(subject, data, GaitOptions(intervals=args.intervals), args.solver, warm_start=warm,
+    low, high = args.period_bounds or GaitOptions.period_bounds
+    if not low < high:
+        raise CliError(f"--period-bounds must be increasing, got {low:g} {high:g}")
+    options = GaitOptions(intervals=args.intervals, period_bounds=(low, high))
+    gait, stages = optimize(subject, data, options, args.solver, warm_start=warm,
                             human_data_path=args.human_data, progress=lambda line: print(line, flush=True),
                             max_iterations=args.max_iterations, tolerance=args.tolerance, verbose=not args.quiet)
     gait.save(out)
@@ -371,6 +375,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Hermite-Simpson intervals per domain (default 8, the shipped gaits' mesh; "
                         "solved through 2, 4, ... from the seed)")
     p.add_argument("--warm-start", help="start from this gait file (e.g. a coarser mesh's solution)")
+    p.add_argument("--period-bounds", nargs=2, type=_positive_float, metavar=("LOW", "HIGH"),
+                   help="stride period × the scaled stride time (default: GaitOptions', 0.5 2, free; 0.9 1.1 paces it)")
     p.add_argument("--max-iterations", type=_positive_int, default=3000)
     p.add_argument("--tolerance", type=_positive_float, default=1e-6)
     p.add_argument("--quiet", action="store_true", help="no solver progress output")

@@ -350,6 +350,21 @@ def test_commands_refuse_a_missing_gait_file(capsys, tmp_path):
                    "--sex", "female")
 
 
+@pytest.mark.parametrize("bounds, message", [(("1.1", "0.9"), "--period-bounds must be increasing"),
+                                             (("0", "1.1"), "--period-bounds")])
+def test_optimize_refuses_bad_period_bounds_before_solving(capsys, bounds, message):
+    with mock.patch("hzd_drake.optimize.solve") as solve:
+        assert_refused(capsys, message, "optimize", "--period-bounds", *bounds, "--intervals", "1")
+    solve.assert_not_called()
+
+
+def test_optimize_passes_the_period_bounds_on(capsys, tmp_path):
+    with mock.patch("hzd_drake.optimize.optimize", side_effect=RuntimeError("stop")) as optimize, \
+            pytest.raises(RuntimeError, match="stop"):
+        main(["optimize", "--period-bounds", "0.9", "1.1", "--out", str(tmp_path / "g.json")])
+    assert optimize.call_args.args[2].period_bounds == (0.9, 1.1)
+
+
 def test_optimize_refuses_a_bad_warm_start_before_solving(capsys, tmp_path, bad_gait):
     out = tmp_path / "out" / "gait.json"
     with mock.patch("hzd_drake.optimize.solve") as solve:
