@@ -376,7 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "solved through 2, 4, ... from the seed)")
     p.add_argument("--warm-start", help="start from this gait file (e.g. a coarser mesh's solution)")
     p.add_argument("--period-bounds", nargs=2, type=_positive_float, metavar=("LOW", "HIGH"),
-                   help="stride period × the scaled stride time (default: GaitOptions', 0.5 2, free; 0.9 1.1 paces it)")
+                   help="stride period × the scaled stride time (default 0.5 2: free; 0.9 1.1 paces it)")
     p.add_argument("--max-iterations", type=_positive_int, default=3000)
     p.add_argument("--tolerance", type=_positive_float, default=1e-6)
     p.add_argument("--quiet", action="store_true", help="no solver progress output")

@@ -398,7 +398,8 @@ class GaitProgram:
 
     def _add_contact_forces(self, dv: DomainVariables) -> None:
         """Friction cones, and every contact point loaded with at least f·m·g at every node
-        (f = ``min_normal_force_fraction``) but the one a force guard lifts (``_add_guard``).
+        (f = ``min_normal_force_fraction``) but those that leave at the domain's end
+        (``_add_unloading``).
         Why: the optimum otherwise lets a point's load dip to a few newtons mid-domain (the
         struck heel 60 ms into rhs), and on compliant ground the point then lifts off."""
         rows = self._contact_rows(dv)

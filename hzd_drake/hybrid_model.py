@@ -105,9 +105,13 @@ class HybridModel(LeafSystem):
 
     def guard_value(self, edge: Edge, context) -> float:
         """S_e at ``context``: positive inside the source domain, zero on the guard."""
-        if edge.source in self.clock_strikes:
-            return self.clock_strikes[edge.source] - (context.get_time() - context.get_discrete_state(1).get_value()[0])
         q, v, u = self._qvu(context)
+        return self._guard_at(edge, q, v, u, context.get_time() - context.get_discrete_state(1).get_value()[0])
+
+    def _guard_at(self, edge: Edge, q, v, u, elapsed: float) -> float:
+        """S_e at (q, q̇, u), ``elapsed`` s after the source domain was entered."""
+        if edge.source in self.clock_strikes:
+            return self.clock_strikes[edge.source] - elapsed
         return dd.guard_value(self.model, edge, self.system.domain(edge.source), q, v, u)
 
     def _on_guard(self, edge: Edge, context, event, state) -> None:
@@ -131,8 +135,7 @@ class HybridModel(LeafSystem):
             q = dd.place_on_ground(self.model, target.contacts, q)
             v = dd.constrained_velocity(self.model, target.contacts, q, v)
             edge = self.system.outgoing(target.name)
-            value = (self.clock_strikes[target.name] if target.name in self.clock_strikes
-                     else dd.guard_value(self.model, edge, target, q, v, u))
+            value = self._guard_at(edge, q, v, u, 0.0)
             if value > 0.0:
                 return q, v, target.name
             log.append(Transition(time, edge.source, edge.target, value))

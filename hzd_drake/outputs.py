@@ -70,9 +70,9 @@ def hip_velocity_coefficients(lengths) -> np.ndarray:
 class OutputZeroingGains:
     """Gains of the stabilized output dynamics ẏ₁ + k y₁ = 0, ÿ₂ + k_d ẏ₂ + k_p y₂ = 0 with
     k = 1/ε, k_p = 1/ε², k_d = 2/ε (critically damped), shared by the gait optimization
-    (``collocation._add_outputs`` holds them at the nodes) and the output-zeroing controller;
-    ε = 0.05 s: 20 rad/s, a time constant 2.6 times
-    shorter than the shortest domain (rhs, ~0.13 s), so the outputs settle within a domain."""
+    (``collocation._add_outputs`` holds them at the nodes) and the output-zeroing controller.
+    ε = 0.05 s: 20 rad/s, a time constant 2.6 times shorter than the shortest domain (rhs,
+    ~0.13 s), so the outputs settle within a domain."""
 
     epsilon: float = 0.05
 
