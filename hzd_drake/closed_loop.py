@@ -8,10 +8,10 @@ steps, fall, realtime factor and the prosthesis's tracking RMSE (paper Table I).
 The pace (v^d_hip). The paper sets v^d_hip,rts = 0 on the device "to allow the human to dictate
 the velocity of their stance progression" (§V). Here the same: the prosthesis controller gets a
 copy of the gait whose v^d_hip,rts is ``prosthesis_v_hip`` (default 0, the paper's setting;
-``None`` keeps the gait's value). The pace is then set by the human side only: the human
-controller has no velocity output; its outputs follow the state-based phase of rts and rhl — so
-there the speed comes from the walker's momentum and the torso/stance-hip output — and the clock
-of the time-based phases (rhs, lhs, lts, lhl), which it runs at the gait's durations.
+``None`` keeps the gait's value). The pace is then set by the human side only. The impedance
+human (``controllers.impedance_human``, the default on an optimized gait) runs the gait's node
+trajectory on a clock that waits for the hip; the inverse-dynamics human (``controllers.human``,
+the default on a human-data gait) runs each domain's outputs on the domain's clock.
 
 Initial state: the gait's state at the start of rhs. A gait that carries collocation node states
 (``gait.states[domain]["q"][k]``, ``["v"][k]``, the layout of ``gait_optimization.seed``) is
@@ -38,6 +38,7 @@ from hzd_drake.bezier import Bezier
 from hzd_drake.contact_plant import FALL_HEIGHT_FRACTION
 from hzd_drake.controllers.gait import Gait, controller_outputs
 from hzd_drake.controllers.human import HumanController, HumanControllerConfig, HumanStatus
+from hzd_drake.controllers.impedance_human import ImpedanceHuman, ImpedanceHumanConfig
 from hzd_drake.controllers.prosthesis_controller import ProsthesisController
 from hzd_drake.controllers.safety import Status
 from hzd_drake.domain_dynamics import constrained_velocity, constraint_jacobian, constraint_rows
@@ -150,7 +151,7 @@ class ClosedLoop:
 
     diagram: object
     station: object
-    human: HumanController
+    human: HumanController | ImpedanceHuman
     prosthesis: ProsthesisController
     loggers: dict
     model: Model  # the full model (the human controller's own plant, no contact geometry)
@@ -161,15 +162,18 @@ class ClosedLoop:
 
 
 def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v_hip: float | None = 0.0,
-                      human_config: HumanControllerConfig | None = None, station_config=None,
+                      human_config: HumanControllerConfig | ImpedanceHumanConfig | None = None, station_config=None,
                       prosthesis_config=None, meshcat=None, limp_human: bool = False,
-                      hardware_stub: bool = False, faults=()) -> ClosedLoop:
+                      hardware_stub: bool = False, faults=(), human: str | None = None) -> ClosedLoop:
     """Station + prosthesis controller (``controller`` mode) + human controller (module docstring).
     ``limp_human`` feeds zero human torque to the plant (the controller still runs and is logged):
     a walker that must fall, for checking the fall detector. ``hardware_stub`` puts the AMPRO3
     hardware station between the controller and the simulated station, which then runs as the
     device emulator behind in-process LCM (``hardware``): the controller sees only LCM. ``faults``
-    (``faults.Fault``s) are spliced between the station and the prosthesis controller, in order."""
+    (``faults.Fault``s) are spliced between the station and the prosthesis controller, in order.
+    ``human`` is "impedance" (``controllers.impedance_human``, the default for a gait with node
+    trajectories: an optimized gait file) or "inverse-dynamics" (``controllers.human``, the default
+    otherwise); ``human_config`` is that controller's config."""
     builder = DiagramBuilder()
     station = make_station(subject, station_config, initial_domain="rhs", meshcat=meshcat)
     if hardware_stub:
@@ -182,7 +186,7 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
     prosthesis = builder.AddNamedSystem("prosthesis", ProsthesisController(
         Model(subject, subsystem=True), prosthesis_gait, controller, prosthesis_config))
     model = Model(subject)
-    human = builder.AddNamedSystem("human", HumanController(model, gait, human_config))
+    human = builder.AddNamedSystem("human", _human_controller(model, gait, human, human_config))
     wiring = Wiring(builder, station, prosthesis.period, {name: io.GetOutputPort(name) for name in (
         ports.ENCODERS, ports.IMU, ports.LOAD_CELL, ports.INSOLE, ports.DOMAIN)},
         prosthesis.GetOutputPort(ports.PROSTHESIS_TORQUE))
@@ -190,9 +194,11 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
     for name, port in wiring.sensors.items():
         builder.Connect(port, prosthesis.GetInputPort(name))
     for name in (ports.STATE, TRUE_DOMAIN, f"{TRUE_DOMAIN}_time"):
-        builder.Connect(s.GetOutputPort(name), human.GetInputPort(name))
+        if human.HasInputPort(name):
+            builder.Connect(s.GetOutputPort(name), human.GetInputPort(name))
     builder.Connect(wiring.torque, io.GetInputPort(ports.PROSTHESIS_TORQUE))
-    builder.Connect(wiring.torque, human.GetInputPort(ports.PROSTHESIS_TORQUE))
+    if human.HasInputPort(ports.PROSTHESIS_TORQUE):
+        builder.Connect(wiring.torque, human.GetInputPort(ports.PROSTHESIS_TORQUE))
     applied = (builder.AddSystem(ConstantVectorSource(np.zeros(ports.HUMAN_TORQUE_SIZE))).get_output_port()
                if limp_human else human.GetOutputPort(ports.HUMAN_TORQUE))
     builder.Connect(applied, s.GetInputPort(ports.HUMAN_TORQUE))
@@ -204,6 +210,19 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
     diagram.set_name("closed_loop")
     return ClosedLoop(diagram, station, human, prosthesis, loggers, model, gait, prosthesis_gait, meshcat,
                       tuple(wiring.setup))
+
+
+HUMANS = ("impedance", "inverse-dynamics")
+
+
+def _human_controller(model: Model, gait, kind: str | None, config):
+    """The human side (``build_closed_loop``'s ``human``)."""
+    kind = kind or ("impedance" if hasattr(gait, "sample") else "inverse-dynamics")
+    if kind == "impedance":
+        return ImpedanceHuman(model, gait, config)
+    if kind == "inverse-dynamics":
+        return HumanController(model, gait, config)
+    raise ValueError(f"unknown human controller {kind!r}; choices: {HUMANS}")
 
 
 @dataclass

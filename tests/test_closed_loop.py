@@ -9,6 +9,9 @@ import numpy as np
 from hzd_drake import human_data as hd
 from hzd_drake.closed_loop import LOGGED, FallCriteria, build_closed_loop, gait_state, simulate, with_hip_velocity
 from hzd_drake.controllers.gait import human_data_gait
+from hzd_drake.controllers.human import HumanController
+from hzd_drake.controllers.impedance_human import ImpedanceHuman
+from hzd_drake.gait import load_shipped_gait
 from hzd_drake.domain_dynamics import constraint_jacobian
 from hzd_drake.hybrid import six_domain_walk
 from hzd_drake.model import Model
@@ -77,6 +80,21 @@ class Runs(unittest.TestCase):
         result = simulate(loop, 1.0, criteria=FallCriteria(stuck_s=0.005))
         self.assertTrue(result.fell)
         self.assertIn("unchanged", result.fall_reason)
+
+
+class HumanChoice(unittest.TestCase):
+    def test_a_gait_file_gets_the_impedance_human_and_a_bezier_gait_the_inverse_dynamics_one(self):
+        shipped = load_shipped_gait(1)
+        self.assertIsInstance(build_closed_loop(SUBJECT, shipped, "pd").human, ImpedanceHuman)
+        self.assertIsInstance(build_closed_loop(SUBJECT, GAIT, "pd").human, HumanController)
+        chosen = build_closed_loop(SUBJECT, shipped, "pd", human="inverse-dynamics").human
+        self.assertIsInstance(chosen, HumanController)
+
+    def test_the_impedance_human_refuses_a_gait_without_node_trajectories(self):
+        with self.assertRaisesRegex(ValueError, "node trajectories"):
+            build_closed_loop(SUBJECT, GAIT, "pd", human="impedance")
+        with self.assertRaisesRegex(ValueError, "unknown human controller"):
+            build_closed_loop(SUBJECT, GAIT, "pd", human="reflex")
 
 
 if __name__ == "__main__":

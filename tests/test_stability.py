@@ -70,7 +70,8 @@ class OutputZeroingExactness(Fixture):
         gait = load_shipped_gait(1)  # its rhs reaches the toe strike (the human-data gait's does not)
         rhs = gait.domains["rhs"]
         builder = DiagramBuilder()
-        hybrid = builder.AddSystem(HybridModel(self.model, WALK))
+        # The toe strike ending rhs is tangential on the optimum: on the clock, as in the certificate.
+        hybrid = builder.AddSystem(HybridModel(self.model, WALK, clock_strikes={"rhs": rhs.duration}))
         controller = builder.AddSystem(OutputZeroingController(self.model, gait))
         builder.Connect(hybrid.GetOutputPort("state"), controller.GetInputPort("state"))
         builder.Connect(hybrid.GetOutputPort("domain"), controller.GetInputPort("domain"))
@@ -80,7 +81,7 @@ class OutputZeroingExactness(Fixture):
         hc, cc = hybrid.GetMyMutableContextFromRoot(root), controller.GetMyMutableContextFromRoot(root)
         hybrid.set_state(hc, rhs.q[0], rhs.v[0], "rhs")
         controller.set_entry(cc, "rhs", 0.0)
-        simulator.AdvanceTo(rhs.duration + 0.01)  # rhs → rts ~2 ms before the planned duration
+        simulator.AdvanceTo(rhs.duration + 0.01)  # rhs → rts at the planned duration
         (transition,) = hybrid.transitions(hc)
         self.assertEqual(hybrid.domain_name(hc), "rts")
         self.assertEqual(controller.entry_time(cc), transition.time)

@@ -1,0 +1,201 @@
+"""A joint-impedance human for the simulated walker (DESIGN §5, "Human side, for simulation"),
+and the ideal prosthesis it is measured with.
+
+Why not only the full-model feedback linearization of ``controllers.human``: that controller
+needs the walker's contact set, and on the compliant station the contact set of a rigid-contact
+gait flickers (a struck heel unloads to 0–4 N mid-rhs and lifts); on the wrong contact set it
+commands its torque bounds and the walker falls within the first stride (docs/findings.md §6).
+A human does not invert its contact dynamics. This one holds the gait's joint trajectory with
+stiff joints and the gait's own torques, and adds the three reflexes a walker needs to keep a
+planar gait alive on compliant ground (each measured, findings §6):
+
+* **Rhythm that waits for the body.** The references run on a gait clock τ whose rate is
+  1 + k_x (x − x_d(τ)) (clipped to ``rate_bounds``): when the hip lags its place on the gait the
+  clock slows, and the desired rates are scaled by the same factor. On a fixed clock the walker
+  drifts behind the gait by ~0.1 m per stride and falls in the second stride.
+* **Torso balance.** The stance hip (the right hip from rhs to rhl, the prosthesis carrying the
+  step; the left hip from lhs to lhl) holds the torso pitch instead of its joint angle, toward
+  the gait's pitch leaned forward by ``lean`` · (ẋ_d − ẋ) when the walker is slow — as the
+  feedback-linearizing human does, and as HZD controllers of bipeds do.
+* **Push-off on demand.** In lts and lhl the left ankle's gait torque is scaled by
+  1 + ``push_off`` · (ẋ_d − ẋ).
+
+The prosthesis torque is not this controller's: it is whatever the prosthesis does.
+``GaitPlayback`` is the ideal prosthesis — the gait's own torque plus PD toward the gait's
+trajectory on the human's clock (port ``gait_time``) — the device that knows the gait and the
+wearer's timing exactly, against which the paper's controllers can be measured.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+
+from hzd_drake import ports
+from hzd_drake.controllers.human import HumanStatus
+from hzd_drake.controllers.safety import clamp
+from hzd_drake.model import HUMAN_ACTUATORS, PROSTHESIS_ACTUATORS, Model
+
+GAIT_TIME = "gait_time"
+RIGHT_STANCE = ("rhs", "rts", "rhl")
+
+
+@dataclass(frozen=True)
+class ImpedanceHumanConfig:
+    """Gains (SI units, per joint of ``HUMAN_ACTUATORS``); the same for every subject."""
+
+    rate_hz: float = 1000.0
+    k_p: float = 300.0  # N·m/rad, joint stiffness
+    k_d: float = 10.0  # N·m·s/rad
+    torso_k_p: float = 600.0  # N·m/rad on the torso pitch, at the stance hip
+    torso_k_d: float = 60.0
+    clock_gain: float = 5.0  # k_x, 1/m: clock-rate change per metre of lag behind the gait
+    rate_bounds: tuple[float, float] = (0.5, 1.5)
+    lean: float = 0.3  # rad per m/s of speed deficit
+    push_off: float = 1.0  # relative push-off increase per m/s of speed deficit
+    max_abs_velocity: float = 50.0  # state plausibility, rad/s or m/s
+
+
+class GaitReference:
+    """The gait's node trajectory (``Gait.sample``) repeated cycle after cycle on the gait clock
+    τ: the state, torque and domain at τ, and the hip's forward position x_d(τ) advanced by one
+    stride per cycle."""
+
+    def __init__(self, model: Model, gait):
+        if not hasattr(gait, "sample"):
+            raise ValueError("the impedance human needs a gait with node trajectories (an optimized gait file)")
+        self.gait = gait
+        self.x = model.index("q_x")
+
+    def at(self, tau: float):
+        cycle, phase = divmod(tau, self.gait.period)
+        q, v, u, domain = self.gait.sample(phase)
+        return q, v, u, domain, q[self.x] + cycle * self.gait.stride_length
+
+
+class ImpedanceHumanControl:
+    """The tick as a plain function: (torque, status, next τ) from the state and τ. Never raises
+    on its inputs; the torque is always finite and within the human actuators' effort limits."""
+
+    def __init__(self, model: Model, gait, config: ImpedanceHumanConfig | None = None):
+        if model.subsystem:
+            raise ValueError("the impedance human needs the full model, not the prosthesis subsystem")
+        self.config = ImpedanceHumanConfig() if config is None else config
+        self.reference = GaitReference(model, gait)
+        names = model.actuator_names()
+        self.u_max = model.effort_limits()[[names.index(a) for a in HUMAN_ACTUATORS]]
+        self.u_columns = [gait.actuators.index(a) for a in HUMAN_ACTUATORS]
+        self.joints = [model.plant.GetJointByName(a).position_start() for a in HUMAN_ACTUATORS]
+        self.x, self.pitch = model.index("q_x"), model.index("q_pitch")
+        self.stance_hip = {side: HUMAN_ACTUATORS.index(hip) for side, hip in (("right", "right_hip"), ("left", "left_hip"))}
+        self.ankle = HUMAN_ACTUATORS.index("left_ankle")
+        self.nq = model.num_positions
+        self.period = 1.0 / self.config.rate_hz
+
+    def tick(self, x, tau: float):
+        c = self.config
+        x = np.asarray(x, float).reshape(-1)
+        if not (x.size == 2 * self.nq and np.all(np.isfinite(x)) and np.isfinite(tau)
+                and np.all(np.abs(x[self.nq:]) <= c.max_abs_velocity)):
+            return np.zeros(len(HUMAN_ACTUATORS)), HumanStatus.BAD_INPUT, tau + self.period if np.isfinite(tau) else 0.0
+        q, v = x[:self.nq], x[self.nq:]
+        q_d, v_d, u_d, domain, x_d = self.reference.at(tau)
+        rate = float(np.clip(1.0 + c.clock_gain * (q[self.x] - x_d), *c.rate_bounds))
+        v_d = rate * v_d
+        u_ff = u_d[self.u_columns]
+        u = u_ff - c.k_p * (q[self.joints] - q_d[self.joints]) - c.k_d * (v[self.joints] - v_d[self.joints])
+        deficit = v_d[self.x] - v[self.x]
+        hip = self.stance_hip["right" if domain in RIGHT_STANCE else "left"]
+        pitch_d = q_d[self.pitch] - c.lean * deficit
+        u[hip] = u_ff[hip] + c.torso_k_p * (q[self.pitch] - pitch_d) + c.torso_k_d * (v[self.pitch] - v_d[self.pitch])
+        if domain in ("lts", "lhl"):
+            u[self.ankle] += c.push_off * deficit * u_ff[self.ankle]
+        clipped = clamp(u, self.u_max)
+        status = HumanStatus.EXACT if np.array_equal(clipped, u) else HumanStatus.CONSTRAINED
+        return clipped, status, tau + rate * self.period
+
+
+class ImpedanceHuman(LeafSystem):
+    """Drake system of :class:`ImpedanceHumanControl`, a periodic discrete update at
+    ``config.rate_hz`` (1 kHz) holding its torque between ticks.
+
+    Input: ``state`` (the plant's [q; v]). Outputs: ``human_torque`` (4, ``ports.HUMAN_TORQUE``
+    order), ``human_status`` (1, ``HumanStatus``), ``gait_time`` (1, the clock τ, s)."""
+
+    def __init__(self, model: Model, gait, config: ImpedanceHumanConfig | None = None):
+        super().__init__()
+        self.control = ImpedanceHumanControl(model, gait, config)
+        self._state_input = self.DeclareVectorInputPort(ports.STATE, 2 * model.num_positions)
+        n = ports.HUMAN_TORQUE_SIZE
+        self._state = self.DeclareDiscreteState(n + 2)  # torque, status, τ
+        self.DeclarePeriodicDiscreteUpdateEvent(self.control.period, 0.0, self._update)
+        for name, rows in ((ports.HUMAN_TORQUE, slice(0, n)), ("human_status", slice(n, n + 1)),
+                           (GAIT_TIME, slice(n + 1, n + 2))):
+            self.DeclareVectorOutputPort(name, rows.stop - rows.start, self._reader(rows), {self.xd_ticket()})
+
+    def _reader(self, rows):
+        def output(context, out: BasicVector):
+            out.SetFromVector(context.get_discrete_state(self._state).get_value()[rows])
+        return output
+
+    def _update(self, context, discrete_state):
+        tau = context.get_discrete_state(self._state).get_value()[-1]
+        torque, status, tau_next = self.control.tick(self._state_input.Eval(context), float(tau))
+        discrete_state.get_mutable_vector(self._state).SetFromVector(
+            np.concatenate([torque, [float(status), tau_next]]))
+        return EventStatus.Succeeded()
+
+
+class GaitPlayback(LeafSystem):
+    """The ideal prosthesis (module docstring): u = u_d(τ) − k_p (θ − θ_d(τ)) − k_d (θ̇ − θ̇_d(τ))
+    on the prosthesis knee and ankle, τ the human's ``gait_time``, at ``rate_hz``, saturated at
+    the prosthesis's effort limits.
+
+    Inputs: ``state``, ``gait_time``. Output: ``prosthesis_torque`` (2)."""
+
+    def __init__(self, model: Model, gait, k_p: float = 600.0, k_d: float = 20.0, rate_hz: float = 1000.0):
+        super().__init__()
+        self.reference = GaitReference(model, gait)
+        names = model.actuator_names()
+        self.u_max = model.effort_limits()[[names.index(a) for a in PROSTHESIS_ACTUATORS]]
+        self.u_columns = [gait.actuators.index(a) for a in PROSTHESIS_ACTUATORS]
+        self.joints = [model.plant.GetJointByName(a).position_start() for a in PROSTHESIS_ACTUATORS]
+        self.k_p, self.k_d, self.nq = k_p, k_d, model.num_positions
+        self._inputs = (self.DeclareVectorInputPort(ports.STATE, 2 * self.nq), self.DeclareVectorInputPort(GAIT_TIME, 1))
+        self._state = self.DeclareDiscreteState(ports.PROSTHESIS_TORQUE_SIZE)
+        self.DeclarePeriodicDiscreteUpdateEvent(1.0 / rate_hz, 0.0, self._update)
+        self.DeclareStateOutputPort(ports.PROSTHESIS_TORQUE, self._state)
+
+    def _update(self, context, discrete_state):
+        x, (tau,) = (port.Eval(context) for port in self._inputs)
+        q_d, v_d, u_d, _, _ = self.reference.at(float(tau))
+        u = (u_d[self.u_columns] - self.k_p * (x[self.joints] - q_d[self.joints])
+             - self.k_d * (x[self.nq:][self.joints] - v_d[self.joints]))
+        discrete_state.get_mutable_vector(self._state).SetFromVector(
+            clamp(u, self.u_max) if np.all(np.isfinite(u)) else np.zeros(ports.PROSTHESIS_TORQUE_SIZE))
+        return EventStatus.Succeeded()
+
+
+def ideal_walker(subject, gait, config: ImpedanceHumanConfig | None = None):
+    """Station + impedance human + ``GaitPlayback`` prosthesis, as (diagram, station): the
+    walker with a perfect device. Its ``state`` output is exported."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from hzd_drake.station import make_station
+
+    builder = DiagramBuilder()
+    station = make_station(subject)
+    s = builder.AddNamedSystem("station", station.diagram)
+    model = Model(subject)
+    human = builder.AddNamedSystem("human", ImpedanceHuman(model, gait, config))
+    device = builder.AddNamedSystem("prosthesis", GaitPlayback(model, gait))
+    for system in (human, device):
+        builder.Connect(s.GetOutputPort(ports.STATE), system.GetInputPort(ports.STATE))
+    builder.Connect(human.GetOutputPort(GAIT_TIME), device.GetInputPort(GAIT_TIME))
+    builder.Connect(human.GetOutputPort(ports.HUMAN_TORQUE), s.GetInputPort(ports.HUMAN_TORQUE))
+    builder.Connect(device.GetOutputPort(ports.PROSTHESIS_TORQUE), s.GetInputPort(ports.PROSTHESIS_TORQUE))
+    builder.ExportOutput(s.GetOutputPort(ports.STATE), ports.STATE)
+    builder.ExportOutput(human.GetOutputPort(GAIT_TIME), GAIT_TIME)
+    return builder.Build(), station

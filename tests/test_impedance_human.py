@@ -1,0 +1,129 @@
+"""The impedance human (``controllers.impedance_human``): on the gait it returns the gait's own
+torques and runs its clock at rate 1; its clock waits for a lagging hip; its stance hip holds the
+torso; it never returns a non-finite or out-of-bound torque; and with the ideal prosthesis it
+walks the shipped gait on the contact station."""
+
+import unittest
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+
+from hzd_drake.closed_loop import gait_state
+from hzd_drake.contact_plant import FALL_HEIGHT_FRACTION
+from hzd_drake.controllers.human import HumanStatus
+from hzd_drake.controllers.impedance_human import GAIT_TIME, ImpedanceHumanControl, ideal_walker
+from hzd_drake.gait import load_shipped_gait
+from hzd_drake.model import HUMAN_ACTUATORS, Model
+from hzd_drake.subject import REFERENCE_SUBJECTS
+
+SUBJECT = REFERENCE_SUBJECTS[1]
+
+
+class Fixture(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.model = Model(SUBJECT)
+        cls.gait = load_shipped_gait(1)
+        cls.control = ImpedanceHumanControl(cls.model, cls.gait)
+        cls.nq = cls.model.num_positions
+
+    def on_gait(self, tau):
+        q, v, u, domain = self.gait.sample(tau)
+        return np.concatenate([q, v]), u, domain
+
+
+class OnTheGait(Fixture):
+    def test_returns_the_gaits_torques_and_keeps_the_clock(self):
+        for tau in (0.05, 0.3, 0.7, 1.1):
+            x, u, _ = self.on_gait(tau)
+            torque, status, tau_next = self.control.tick(x, tau)
+            expected = u[[self.gait.actuators.index(a) for a in HUMAN_ACTUATORS]]
+            np.testing.assert_allclose(torque, expected, atol=1e-9)
+            self.assertEqual(status, HumanStatus.EXACT)
+            self.assertAlmostEqual(tau_next, tau + self.control.period, places=12)
+
+    def test_the_next_cycle_is_the_same_gait_one_stride_ahead(self):
+        x, u, _ = self.on_gait(0.3)
+        x[self.model.index("q_x")] += self.gait.stride_length
+        torque, _, tau_next = self.control.tick(x, 0.3 + self.gait.period)
+        np.testing.assert_allclose(torque, u[[self.gait.actuators.index(a) for a in HUMAN_ACTUATORS]], atol=1e-9)
+        self.assertAlmostEqual(tau_next, 0.3 + self.gait.period + self.control.period, places=12)
+
+
+class Reflexes(Fixture):
+    def test_clock_slows_for_a_lagging_hip_and_speeds_up_for_a_leading_one_within_bounds(self):
+        c = self.control.config
+        for shift, rate in ((-0.04, 1.0 - 0.04 * c.clock_gain), (0.04, 1.0 + 0.04 * c.clock_gain),
+                            (-1.0, c.rate_bounds[0]), (1.0, c.rate_bounds[1])):
+            x, _, _ = self.on_gait(0.3)
+            x[self.model.index("q_x")] += shift
+            _, _, tau_next = self.control.tick(x, 0.3)
+            self.assertAlmostEqual((tau_next - 0.3) / self.control.period, rate, places=9)
+
+    def test_the_stance_hip_answers_the_torso_pitch_and_the_other_joints_do_not(self):
+        pitch = self.model.index("q_pitch")
+        for tau in (0.3, 0.3 + self.gait.period / 2):  # rts (right stance), lts (left stance)
+            x, _, domain = self.on_gait(tau)
+            hip = HUMAN_ACTUATORS.index("right_hip" if domain.startswith("r") else "left_hip")
+            base, _, _ = self.control.tick(x, tau)
+            x[pitch] += 0.01
+            leaned, _, _ = self.control.tick(x, tau)
+            change = leaned - base
+            self.assertAlmostEqual(change[hip], self.control.config.torso_k_p * 0.01, places=6, msg=domain)
+            np.testing.assert_allclose(np.delete(change, hip), 0.0, atol=1e-9)
+
+    def test_push_off_grows_with_the_speed_deficit_in_left_stance(self):
+        tau = self.gait.domains["lhl"].start + 0.5 * self.gait.duration["lhl"]
+        x, u, _ = self.on_gait(tau)
+        x[self.nq + self.model.index("q_x")] -= 0.1  # 0.1 m/s slow
+        torque, _, _ = self.control.tick(x, tau)
+        ankle = HUMAN_ACTUATORS.index("left_ankle")
+        u_ff = u[self.gait.actuators.index("left_ankle")]
+        self.assertAlmostEqual(torque[ankle], u_ff * (1.0 + 0.1 * self.control.config.push_off), places=6)
+
+
+class Safety(Fixture):
+    def test_bad_input_gives_zero_torque(self):
+        x, _, _ = self.on_gait(0.3)
+        nan = x.copy()
+        nan[4] = np.nan
+        fast = x.copy()
+        fast[self.nq + 4] = 1e3
+        for state, tau in ((nan, 0.3), (fast, 0.3), (x[:-1], 0.3), (x, np.nan)):
+            torque, status, tau_next = self.control.tick(state, tau)
+            self.assertEqual(status, HumanStatus.BAD_INPUT)
+            np.testing.assert_array_equal(torque, 0.0)
+            self.assertTrue(np.isfinite(tau_next))
+
+    def test_torque_is_finite_and_bounded_whatever_the_state(self):
+        rng = np.random.default_rng(3)
+        x0, _, _ = self.on_gait(0.3)
+        for _ in range(50):
+            x = x0 + rng.normal(0.0, 1.0, x0.size) * rng.choice([0.1, 1.0, 10.0])
+            torque, status, _ = self.control.tick(x, rng.uniform(0, 5))
+            self.assertTrue(np.all(np.isfinite(torque)))
+            self.assertTrue(np.all(np.abs(torque) <= self.control.u_max))
+
+
+class IdealWalker(Fixture):
+    def test_walks_three_cycles_of_the_shipped_gait_on_the_contact_station(self):
+        diagram, station = ideal_walker(SUBJECT, self.gait)
+        simulator = Simulator(diagram)
+        context = simulator.get_mutable_context()
+        q, v = gait_state(self.model, self.gait)
+        station.model.plant.SetPositionsAndVelocities(station.plant_context(context), np.concatenate([q, v]))
+        simulator.Initialize()
+        z, x_index = self.model.index("q_z"), self.model.index("q_x")
+        duration = 3.0 * self.gait.period
+        for t in np.arange(0.1, duration, 0.1):
+            simulator.AdvanceTo(t)
+            x = diagram.GetOutputPort("state").Eval(context)
+            self.assertGreater(x[z], FALL_HEIGHT_FRACTION * q[z], f"fell at {t:.1f} s")
+            self.assertLess(abs(x[self.model.index("q_pitch")]), 0.5)
+        tau = diagram.GetOutputPort(GAIT_TIME).Eval(context)[0]
+        self.assertGreater(tau, 2.7 * self.gait.period)  # the clock kept (nearly) the gait's pace
+        self.assertGreater(x[x_index] - q[x_index], 2.7 * self.gait.stride_length)
+
+
+if __name__ == "__main__":
+    unittest.main()
