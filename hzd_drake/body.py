@@ -77,6 +77,7 @@ class Joint:
     velocity: float = 0.0
     damping: float = 0.0
     stiffness: float = 0.0
+    reflected_inertia: float = 0.0  # of the joint's drive, kg·m² (URDF drake:rotor_inertia, gear ratio 1)
 
 
 @dataclass(frozen=True)
@@ -299,9 +300,10 @@ def body_plan(subject: Subject) -> BodyPlan:
         human("right_hip", "torso", "right_thigh", (0.0, 0.0), HIP_FLEX, "hip"),
         Joint("socket", "fixed", "right_thigh", "prosthesis_socket", (0.0, -thigh - adapter)),
         Joint("prosthesis_knee", "revolute", "prosthesis_socket", "prosthesis_shank", (0.0, -a.r_b),
-              KNEE_FLEX, a.knee_range_rad, a.knee_torque_limit_nm, v_p),
+              KNEE_FLEX, a.knee_range_rad, a.knee_torque_limit_nm, v_p, reflected_inertia=a.reflected_inertia_kgm2),
         Joint("prosthesis_ankle", "revolute", "prosthesis_shank", "prosthesis_foot", (0.0, -a.r_pk),
-              ANKLE_DORSIFLEX, a.ankle_range_rad, a.ankle_torque_limit_nm, v_p),
+              ANKLE_DORSIFLEX, a.ankle_range_rad, a.ankle_torque_limit_nm, v_p,
+              reflected_inertia=a.reflected_inertia_kgm2),
         spring("right_ground_spring", "prosthesis_foot", "right_sole", (0.0, -a.ankle_height)),
     ]
     contacts = {

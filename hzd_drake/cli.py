@@ -185,7 +185,8 @@ def cmd_optimize(args) -> None:
     subject = subject_from_args(args)
     out = _output(args.out or f"{subject.name}_gait.json", "--out")
     data = hd.load_human_data(args.human_data) if args.human_data else hd.subject_data(_data_set_number(subject))
-    warm = Gait.load(args.warm_start, subject) if args.warm_start else None  # mesh refinement from a file
+    # Mesh refinement or a changed model: the warm start is a guess, so an older model's gait will do.
+    warm = Gait.load(args.warm_start, subject, same_model=False) if args.warm_start else None
     low, high = args.period_bounds or GaitOptions.period_bounds
     if not low < high:
         raise CliError(f"--period-bounds must be increasing, got {low:g} {high:g}")
@@ -239,7 +240,7 @@ def cmd_simulate(args) -> None:
 
         meshcat = Meshcat()
     loop = build_closed_loop(subject, gait, args.controller, meshcat=meshcat, hardware_stub=args.hardware_stub,
-                             faults=args.fault)
+                             faults=args.fault, true_domain=args.true_domain)
     duration = args.steps * gait.period
     print(f"{subject.name}: {args.controller} controller, {args.steps} steps ({duration:.2f} s)"
           + (" through the LCM hardware stub" if args.hardware_stub else "")
@@ -393,6 +394,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=_positive_int, default=8, help="step cycles to walk")
     p.add_argument("--gait", help="gait file (default: the shipped gait of --subject)")
     p.add_argument("--hardware-stub", action="store_true", help="run the controller over LCM")
+    p.add_argument("--true-domain", action="store_true",
+                   help="diagnostic: give the prosthesis the station's contact-force domain, not its insole tracker's")
     p.add_argument("--meshcat-html", help="write a Meshcat animation of the walk to this HTML file")
     p.add_argument("--fault", action="append", type=_fault, default=[], metavar="NAME[=VALUE]",
                    help="inject a fault (repeatable; hzd_drake.faults.FAULTS, e.g. sensor_latency=0.02)")

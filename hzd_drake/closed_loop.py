@@ -164,7 +164,8 @@ class ClosedLoop:
 def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v_hip: float | None = 0.0,
                       human_config: HumanControllerConfig | ImpedanceHumanConfig | None = None, station_config=None,
                       prosthesis_config=None, meshcat=None, limp_human: bool = False,
-                      hardware_stub: bool = False, faults=(), human: str | None = None) -> ClosedLoop:
+                      hardware_stub: bool = False, faults=(), human: str | None = None,
+                      true_domain: bool = False) -> ClosedLoop:
     """Station + prosthesis controller (``controller`` mode) + human controller (module docstring).
     ``limp_human`` feeds zero human torque to the plant (the controller still runs and is logged):
     a walker that must fall, for checking the fall detector. ``hardware_stub`` puts the AMPRO3
@@ -173,7 +174,9 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
     (``faults.Fault``s) are spliced between the station and the prosthesis controller, in order.
     ``human`` is "impedance" (``controllers.impedance_human``, the default for a gait with node
     trajectories: an optimized gait file) or "inverse-dynamics" (``controllers.human``, the default
-    otherwise); ``human_config`` is that controller's config."""
+    otherwise); ``human_config`` is that controller's config. ``true_domain`` (a diagnostic, not
+    a device) feeds the prosthesis controller the station's contact-force domain instead of its
+    insole tracker's."""
     builder = DiagramBuilder()
     station = make_station(subject, station_config, initial_domain="rhs", meshcat=meshcat)
     if hardware_stub:
@@ -190,6 +193,8 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
     wiring = Wiring(builder, station, prosthesis.period, {name: io.GetOutputPort(name) for name in (
         ports.ENCODERS, ports.IMU, ports.LOAD_CELL, ports.INSOLE, ports.DOMAIN)},
         prosthesis.GetOutputPort(ports.PROSTHESIS_TORQUE))
+    if true_domain:
+        wiring.sensors[ports.DOMAIN] = s.GetOutputPort(TRUE_DOMAIN)
     insert_faults(faults, wiring)
     for name, port in wiring.sensors.items():
         builder.Connect(port, prosthesis.GetInputPort(name))

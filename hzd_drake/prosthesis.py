@@ -21,6 +21,13 @@ Estimates (each reasoned where it is defined):
 * Torque limits. The paper gives none; AMPRO3 (BN23 motors, pulleys and harmonic drives)
   is taken to match the Open-Source Leg's scale (142 N·m knee, 168 N·m ankle peak):
   140 N·m knee, 160 N·m ankle — above the ≈1.5 N·m/kg ankle push-off of an 85 kg walker.
+* Reflected inertia of the drives. Each joint is a BN23-class brushless motor (rotor
+  ≈ 1.5·10⁻⁵ kg·m², datasheet class) through a pulley and a harmonic drive, ≈ 115:1 together
+  (estimate): N² J_rotor ≈ 0.2 kg·m² on the joint, more than the shank's own inertia about the
+  knee (≈ 0.1 kg·m²). It is in the URDF (``drake:rotor_inertia``), so every plant has it. Why
+  it matters beyond realism: in flat-foot stance the socket–shank–foot chain is closed, and
+  without it the force-sensing QP reaches the commanded knee acceleration at zero torque by
+  spinning the light subsystem under the measured socket wrench (docs/findings.md §5).
 """
 
 from __future__ import annotations
@@ -94,6 +101,7 @@ class Ampro3:
     ankle_torque_limit_nm: float = 160.0
     knee_range_rad: tuple[float, float] = (np.deg2rad(-2.0), np.deg2rad(110.0))
     ankle_range_rad: tuple[float, float] = (np.deg2rad(-30.0), np.deg2rad(25.0))
+    reflected_inertia_kgm2: float = 0.2  # per joint, N² J_rotor (module docstring)
 
     def __post_init__(self):
         total = self.upper.mass_kg + self.shank.mass_kg + self.foot.mass_kg

@@ -92,6 +92,9 @@ def _joint(robot: ET.Element, joint: Joint) -> None:
         ET.SubElement(transmission, "joint", name=joint.name)
         actuator = ET.SubElement(transmission, "actuator", name=joint.name)
         ET.SubElement(actuator, "mechanicalReduction").text = "1"
+        if joint.reflected_inertia:
+            ET.SubElement(actuator, "drake:rotor_inertia", value=_num(joint.reflected_inertia))
+            ET.SubElement(actuator, "drake:gear_ratio", value="1")
 
 
 def _planar_base(robot: ET.Element, name: str, child: str) -> None:

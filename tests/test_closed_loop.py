@@ -7,12 +7,21 @@ import unittest
 import numpy as np
 
 from hzd_drake import human_data as hd
-from hzd_drake.closed_loop import LOGGED, FallCriteria, build_closed_loop, gait_state, simulate, with_hip_velocity
+from hzd_drake import ports
+from hzd_drake.closed_loop import (
+    LOGGED,
+    FallCriteria,
+    build_closed_loop,
+    gait_state,
+    simulate,
+    with_hip_velocity,
+)
 from hzd_drake.controllers.gait import human_data_gait
 from hzd_drake.controllers.human import HumanController
 from hzd_drake.controllers.impedance_human import ImpedanceHuman
-from hzd_drake.gait import load_shipped_gait
 from hzd_drake.domain_dynamics import constraint_jacobian
+from hzd_drake.domain_tracker import TRUE_DOMAIN
+from hzd_drake.gait import load_shipped_gait
 from hzd_drake.hybrid import six_domain_walk
 from hzd_drake.model import Model
 from hzd_drake.subject import REFERENCE_SUBJECTS
@@ -89,6 +98,14 @@ class HumanChoice(unittest.TestCase):
         self.assertIsInstance(build_closed_loop(SUBJECT, GAIT, "pd").human, HumanController)
         chosen = build_closed_loop(SUBJECT, shipped, "pd", human="inverse-dynamics").human
         self.assertIsInstance(chosen, HumanController)
+
+    def test_true_domain_feeds_the_prosthesis_the_stations_contact_domain(self):
+        shipped = load_shipped_gait(1)
+        for true_domain, source in ((True, TRUE_DOMAIN), (False, ports.DOMAIN)):
+            loop = build_closed_loop(SUBJECT, shipped, "pd", true_domain=true_domain)
+            station = loop.diagram.GetSubsystemByName("station")
+            self.assertTrue(loop.diagram.AreConnected(station.GetOutputPort(source),
+                                                      loop.prosthesis.GetInputPort(ports.DOMAIN)), source)
 
     def test_the_impedance_human_refuses_a_gait_without_node_trajectories(self):
         with self.assertRaisesRegex(ValueError, "node trajectories"):

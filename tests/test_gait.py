@@ -17,7 +17,12 @@ from hzd_drake import human_data as hd
 from hzd_drake.collocation import F_SCALE, U_SCALE, GaitOptions, GaitProgram
 from hzd_drake.controllers.gait import controller_outputs
 from hzd_drake.gait import Gait, GaitFileError, load_shipped_gait, shipped_gait_path
-from hzd_drake.gait_optimization import SolveReport, max_violation, seed, set_initial_guess
+from hzd_drake.gait_optimization import (
+    SolveReport,
+    max_violation,
+    seed,
+    set_initial_guess,
+)
 from hzd_drake.model import Model
 from hzd_drake.outputs import output_names
 from hzd_drake.subject import SubjectError, reference_subject
@@ -276,6 +281,14 @@ class CorruptFileTest(GaitTestCase):
         doc = self.document()
         doc["model_sha256"] = "0" * 64
         self.assertRefused(self.write(doc), "older model of subject 'subject1'", subject=self.subject)
+
+    def test_an_older_models_gait_is_a_warm_start_for_its_subject_only(self):
+        doc = self.document()
+        doc["model_sha256"] = "0" * 64
+        path = self.write(doc)
+        self.assertEqual(Gait.load(path, self.subject, same_model=False).model_sha256, "0" * 64)
+        with self.assertRaisesRegex(GaitFileError, "not for subject 'subject2'"):
+            Gait.load(path, reference_subject(2), same_model=False)
 
     def test_changed_user_csv(self):
         csv = self.folder / "my_walk.csv"

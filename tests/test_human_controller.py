@@ -151,7 +151,7 @@ class System(Fixture):
         sub.SetDiscreteState(state.get_vector().CopyToVector())
         expected = self.control.tick(np.concatenate([q, v]), lhs, -entry, [-20.0, 20.0])
         np.testing.assert_allclose(system.GetOutputPort(ports.HUMAN_TORQUE).Eval(sub), expected.torque)
-        self.assertEqual(system.GetOutputPort("human_status").Eval(sub)[0], float(HumanStatus.EXACT))
+        self.assertEqual(system.GetOutputPort("human_status").Eval(sub)[0], float(expected.status))
 
 
 if __name__ == "__main__":

@@ -150,7 +150,9 @@ class ImpactTest(unittest.TestCase):
         D = MODEL.mass_matrix(q)
         self.assertLess(first.v_plus @ D @ first.v_plus, v @ D @ v)
         self.assertGreater(first.contact.normal("rh"), 0.05)
-        self.assertGreaterEqual(first.contact.normal("lt"), 0.0)
+        # The pinned left toe takes no pull worth the name (the drives' reflected inertia leaves
+        # it −3·10⁻⁵ N·s against the heel's 0.17 N·s).
+        self.assertGreaterEqual(first.contact.normal("lt"), -1e-3 * first.contact.normal("rh"))
         self.assertGreater(first.contact.friction_margins()["right_sole"], 0.0)
         np.testing.assert_allclose(first.impulses, second.impulses, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(first.v_plus, second.v_plus, rtol=1e-9, atol=1e-12)
@@ -175,8 +177,9 @@ class DomainSequenceTest(unittest.TestCase):
     def test_unactuated_walker_started_in_rhs(self):
         """Unactuated, started at right heel strike moving forward at ~1 m/s. Physics: the limp
         prosthesis ankle lets the right foot slap down, so the right toe strikes first (rhs → rts,
-        ~0.044 s, lt released as the cycle prescribes); the body then pitches over the flat foot
-        and the heel unloads (rts → rhl, ~0.125 s). Nothing else happens by 0.3 s.
+        ~0.068 s — the ankle drive's reflected inertia slows the slap — lt released as the cycle
+        prescribes); the body then pitches over the flat foot and the heel unloads (rts → rhl,
+        ~0.150 s). Nothing else happens by 0.3 s.
 
         What the cycle does not capture without push-off torque: the left toe released at the
         toe strike was still loaded (kept in contact, its normal force would be positive), so
@@ -185,7 +188,7 @@ class DomainSequenceTest(unittest.TestCase):
         q = heel_strike_pose(MODEL)
         q, v = dd.consistent_state(MODEL, WALK.domain("rhs"), q, MODEL.positions(q_x=1.0))
         sim, hybrid, context = simulator(MODEL, "rhs", q, v)
-        sim.AdvanceTo(0.05)
+        sim.AdvanceTo(0.075)
         x = context.get_continuous_state_vector().CopyToVector()
         qa, va = x[:11], x[11:]
         self.assertEqual(hybrid.domain_name(context), "rts")
@@ -195,7 +198,7 @@ class DomainSequenceTest(unittest.TestCase):
         sim.AdvanceTo(0.3)
         log = hybrid.transitions(context)
         self.assertEqual([(t.source, t.target) for t in log], [("rhs", "rts"), ("rts", "rhl")])
-        self.assertTrue(0.03 < log[0].time < 0.06 and 0.1 < log[1].time < 0.15, log)
+        self.assertTrue(0.05 < log[0].time < 0.075 and 0.13 < log[1].time < 0.17, log)
         for t in log:  # guard localization, in m (height) and N (normal force)
             self.assertLessEqual(abs(t.guard_value), 1e-6, t)
 
@@ -204,7 +207,7 @@ class DomainSequenceTest(unittest.TestCase):
         q = heel_strike_pose(MODEL)
         q, v = dd.consistent_state(MODEL, WALK.domain("rhs"), q, MODEL.positions(q_x=1.0))
         sim, hybrid, context = simulator(MODEL, "rhs", q, v)
-        sim.AdvanceTo(0.06)
+        sim.AdvanceTo(0.075)
         strike = hybrid.transitions(context)[0].time
         sim, hybrid, context = simulator(MODEL, "rhs", q, v)
         sim.AdvanceTo(strike - 1e-5)

@@ -118,6 +118,30 @@ class ModelTest(unittest.TestCase):
         drift = abs(energy() - e0)
         self.assertLess(drift, 1e-6 * max(1.0, abs(e0)), f"energy drift {drift} J of {e0} J")
 
+    def test_drives_add_their_reflected_inertia_to_the_prosthesis_joints_only(self):
+        """The URDF's ``drake:rotor_inertia`` against a plant of the same URDF without it: the
+        mass matrices differ by N² J_rotor on the prosthesis knee and ankle diagonal, nothing else."""
+        import re
+
+        from pydrake.multibody.parsing import Parser
+        from pydrake.multibody.plant import MultibodyPlant
+
+        from hzd_drake.prosthesis import AMPRO3
+
+        for model in (self.model, self.subsystem):
+            bare = MultibodyPlant(0.0)
+            Parser(bare).AddModelsFromString(re.sub(r"<drake:rotor_inertia[^>]*/>", "", model.urdf_text), "urdf")
+            bare.Finalize()
+            q, _ = random_state(model)
+            context = bare.CreateDefaultContext()
+            bare.SetPositions(context, q)
+            extra = model.mass_matrix(q) - bare.CalcMassMatrix(context)
+            expected = np.zeros_like(extra)
+            for joint in ("theta_pk", "theta_pa"):
+                expected[model.index(joint), model.index(joint)] = AMPRO3.reflected_inertia_kgm2
+            np.testing.assert_allclose(extra, expected, atol=1e-12)
+            self.assertGreater(AMPRO3.reflected_inertia_kgm2, 0.0)
+
     def test_socket_reaction_in_free_fall_is_zero(self):
         # At rest, springs unloaded, no input: everything falls together and the weld carries
         # no force — whatever the posture.

@@ -28,6 +28,7 @@ from hzd_drake.controllers import (
     surface_state,
 )
 from hzd_drake.model import Model
+from hzd_drake.prosthesis import AMPRO3
 from hzd_drake.subject import reference_subject
 
 MODEL = Model(reference_subject(1), subsystem=True)
@@ -37,6 +38,7 @@ STANCE = ("rhs", "rts", "rhl", "lhs")
 TAUS = (0.1, 0.5, 0.9)
 CONTROL = {mode: ProsthesisControl(MODEL, GAIT, mode) for mode in ("sensor", "no-sensor")}
 LOAD_CELL = np.array([20.0, -450.0, 3.0])
+EPS_ABS = 1e-7  # OSQP's absolute tolerance (id_clf_qp.make_solver): bounds and rows hold to it
 
 
 def index(domain):
@@ -129,7 +131,10 @@ def kkt_residuals(solution):
     finite = np.isfinite(d.lower) | np.isfinite(d.upper)
     slack = np.minimum(np.abs(x - np.where(y_box > 0, d.lower, d.upper)), 1e6)
     complementarity = max(np.abs(y_in * (d.A_in @ x - d.b_in)).max(), np.abs(y_box * slack)[finite].max(initial=0.0))
-    return np.abs(stationarity).max() / scale, primal, complementarity
+    # Relative to the multipliers: an active bound with dual ρ = 100 (ζ ≥ 0) and OSQP's 1e-7
+    # primal tolerance give 1e-5 in absolute terms.
+    dual_scale = 1.0 + max(np.abs(y_in).max(), np.abs(y_box).max())
+    return np.abs(stationarity).max() / scale, primal, complementarity / dual_scale
 
 
 class IdClfQpTest(unittest.TestCase):
@@ -162,7 +167,7 @@ class IdClfQpTest(unittest.TestCase):
                 xi = clf.xi(s.y1, s.y2, s.y2_dot)
                 v_dot = clf.LfV(xi) + clf.LgV(xi) @ (s.Jdot_v + s.J @ solution.qdd)
                 self.assertLessEqual(v_dot, -clf.rate * clf.V(xi) + solution.zeta + 1e-6 * (1 + abs(v_dot)))
-                self.assertGreaterEqual(solution.zeta, -1e-9)
+                self.assertGreaterEqual(solution.zeta, -EPS_ABS)
                 self.assertTrue(np.all(np.abs(solution.u) <= MODEL.effort_limits() + 1e-9))
 
     def test_kkt_conditions_hold_with_the_solvers_duals(self):
@@ -172,7 +177,7 @@ class IdClfQpTest(unittest.TestCase):
             worst = np.maximum(worst, kkt_residuals(solution))
         stationarity, primal, complementarity = worst
         self.assertLess(stationarity, 1e-6)
-        self.assertLess(primal, 1e-8)
+        self.assertLess(primal, EPS_ABS)
         self.assertLess(complementarity, 1e-6)
 
     def test_a_second_solver_and_a_rebuilt_program_give_the_same_solution(self):
@@ -307,15 +312,23 @@ class OptimizedGaitTest(unittest.TestCase):
             gait = self.gait if number == 1 else load_shipped_gait(2)
             nodes = self.nodes if number == 1 else {d: node_signals(full, sub, gait, d) for d in ports.DOMAIN_NAMES}
             control = ProsthesisControl(sub, gait, "sensor", CONFIG.replace(k_ya=0.0))
+            joints = [sub.index(n) for n in ("theta_pk", "theta_pa")]
+            gait_joints = [full.index(n) for n in ("theta_pk", "theta_pa")]
             for domain, n in nodes.items():
                 for k in range(len(n.t)):
                     command, *_ = self.tick(control, domain, k, nodes=nodes)
                     error = np.abs(command.torque - n.torque[k])
+                    # The QP's joint accelerations beside the gait's: the knee is an output; in rts
+                    # the ankle is held only by the soft flat-foot rows (up to 46 rad/s² off).
+                    dqdd = control.last[1].qdd[joints] - gait.domains[domain].a[k, gait_joints]
                     with self.subTest(subject=number, domain=domain, node=k):
                         self.assertEqual(command.status, Status.OK)
+                        self.assertTrue(np.all(np.abs(dqdd) <= (8.0, 50.0)), dqdd)
                         # + 1 N·m: the Tikhonov terms σW bias the solution by up to 0.9 N·m where a
-                        # contact carries almost nothing (subject 1, rts node 2: the toe, 16 N).
-                        self.assertTrue(np.all(error <= np.abs(n.joint_residual[k]) + 1.0), (error, n.joint_residual[k]))
+                        # contact carries almost nothing; + N²J_rotor |Δq̈|: the drives' inertia
+                        # turns that acceleration difference into torque.
+                        bound = np.abs(n.joint_residual[k]) + 1.0 + AMPRO3.reflected_inertia_kgm2 * np.abs(dqdd)
+                        self.assertTrue(np.all(error <= bound), (error, n.joint_residual[k], dqdd))
 
     def test_qp_on_perturbed_gait_states_keeps_dynamics_clf_and_kkt_and_a_second_solver_agrees(self):
         control = ProsthesisControl(MODEL, self.gait, "sensor")

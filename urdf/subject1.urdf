@@ -339,6 +339,8 @@
     <joint name="prosthesis_knee" />
     <actuator name="prosthesis_knee">
       <mechanicalReduction>1</mechanicalReduction>
+      <drake:rotor_inertia value="0.2" />
+      <drake:gear_ratio value="1" />
     </actuator>
   </transmission>
   <joint name="prosthesis_ankle" type="revolute">
@@ -354,6 +356,8 @@
     <joint name="prosthesis_ankle" />
     <actuator name="prosthesis_ankle">
       <mechanicalReduction>1</mechanicalReduction>
+      <drake:rotor_inertia value="0.2" />
+      <drake:gear_ratio value="1" />
     </actuator>
   </transmission>
   <joint name="right_ground_spring" type="prismatic">

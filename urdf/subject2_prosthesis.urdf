@@ -78,6 +78,8 @@
     <joint name="prosthesis_knee" />
     <actuator name="prosthesis_knee">
       <mechanicalReduction>1</mechanicalReduction>
+      <drake:rotor_inertia value="0.2" />
+      <drake:gear_ratio value="1" />
     </actuator>
   </transmission>
   <joint name="prosthesis_ankle" type="revolute">
@@ -93,6 +95,8 @@
     <joint name="prosthesis_ankle" />
     <actuator name="prosthesis_ankle">
       <mechanicalReduction>1</mechanicalReduction>
+      <drake:rotor_inertia value="0.2" />
+      <drake:gear_ratio value="1" />
     </actuator>
   </transmission>
   <frame name="rh" link="prosthesis_foot" xyz="-0.0586872 0 -0.08" rpy="0 0 0" />

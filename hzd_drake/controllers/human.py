@@ -292,6 +292,15 @@ class HumanControl:
         return clamp(-self.config.damping * rates, self.u_max)
 
 
+def declare_state_outputs(system: LeafSystem, state_index, outputs: dict[str, slice]) -> None:
+    """Declare on ``system`` one vector output port per name, each a slice of its discrete state
+    group ``state_index`` (the held result of the last tick)."""
+    for name, rows in outputs.items():
+        def output(context, out: BasicVector, rows=rows):
+            out.SetFromVector(context.get_discrete_state(state_index).get_value()[rows])
+        system.DeclareVectorOutputPort(name, rows.stop - rows.start, output, {system.xd_ticket()})
+
+
 class HumanController(LeafSystem):
     """Drake system of the human controller (module docstring), a periodic discrete update at
     ``config.rate_hz`` (1 kHz: every 1 ms station step) holding the torque between ticks.
@@ -312,13 +321,7 @@ class HumanController(LeafSystem):
         self._state = self.DeclareDiscreteState(ports.HUMAN_TORQUE_SIZE + 1)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         n = ports.HUMAN_TORQUE_SIZE
-        for name, rows, size in ((ports.HUMAN_TORQUE, slice(0, n), n), ("human_status", slice(n, n + 1), 1)):
-            self.DeclareVectorOutputPort(name, size, self._reader(rows), {self.xd_ticket()})
-
-    def _reader(self, rows):
-        def output(context, out: BasicVector):
-            out.SetFromVector(context.get_discrete_state(self._state).get_value()[rows])
-        return output
+        declare_state_outputs(self, self._state, {ports.HUMAN_TORQUE: slice(0, n), "human_status": slice(n, n + 1)})
 
     def _update(self, context, discrete_state):
         x, domain, entry, u_p = (port.Eval(context) for port in self._inputs)

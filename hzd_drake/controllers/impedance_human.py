@@ -31,10 +31,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 
 from hzd_drake import ports
-from hzd_drake.controllers.human import HumanStatus
+from hzd_drake.controllers.human import HumanStatus, declare_state_outputs
 from hzd_drake.controllers.safety import clamp
 from hzd_drake.model import HUMAN_ACTUATORS, PROSTHESIS_ACTUATORS, Model
 
@@ -131,14 +131,8 @@ class ImpedanceHuman(LeafSystem):
         n = ports.HUMAN_TORQUE_SIZE
         self._state = self.DeclareDiscreteState(n + 2)  # torque, status, τ
         self.DeclarePeriodicDiscreteUpdateEvent(self.control.period, 0.0, self._update)
-        for name, rows in ((ports.HUMAN_TORQUE, slice(0, n)), ("human_status", slice(n, n + 1)),
-                           (GAIT_TIME, slice(n + 1, n + 2))):
-            self.DeclareVectorOutputPort(name, rows.stop - rows.start, self._reader(rows), {self.xd_ticket()})
-
-    def _reader(self, rows):
-        def output(context, out: BasicVector):
-            out.SetFromVector(context.get_discrete_state(self._state).get_value()[rows])
-        return output
+        declare_state_outputs(self, self._state, {ports.HUMAN_TORQUE: slice(0, n), "human_status": slice(n, n + 1),
+                                                   GAIT_TIME: slice(n + 1, n + 2)})
 
     def _update(self, context, discrete_state):
         tau = context.get_discrete_state(self._state).get_value()[-1]
