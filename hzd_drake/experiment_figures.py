@@ -36,7 +36,7 @@ def shown_cycles(case: CaseResult) -> list[Cycle]:
 
 
 def _title(case: CaseResult, text: str) -> str:
-    note = case.fall_note + ("; whole run shown" if not case.cycles else "")
+    note = case.fall_note + ("\nthe whole run is shown" if not case.cycles else "")  # one line is too wide
     return f"{text}\n{note}" if note else text
 
 
