@@ -11,9 +11,9 @@ from pydrake.systems.analysis import Simulator
 from hzd_drake.closed_loop import gait_state
 from hzd_drake.contact_plant import FALL_HEIGHT_FRACTION
 from hzd_drake.controllers.human import HumanStatus
-from hzd_drake.controllers.impedance_human import GAIT_TIME, ImpedanceHumanControl, ideal_walker
+from hzd_drake.controllers.impedance_human import GAIT_TIME, GaitPlayback, ImpedanceHumanControl, ideal_walker
 from hzd_drake.gait import load_shipped_gait
-from hzd_drake.model import HUMAN_ACTUATORS, Model
+from hzd_drake.model import HUMAN_ACTUATORS, PROSTHESIS_ACTUATORS, Model
 from hzd_drake.subject import REFERENCE_SUBJECTS
 
 SUBJECT = REFERENCE_SUBJECTS[1]
@@ -103,6 +103,26 @@ class Safety(Fixture):
             torque, status, _ = self.control.tick(x, rng.uniform(0, 5))
             self.assertTrue(np.all(np.isfinite(torque)))
             self.assertTrue(np.all(np.abs(torque) <= self.control.u_max))
+
+
+class Playback(Fixture):
+    def test_on_the_gait_the_ideal_prosthesis_commands_the_gaits_torque_and_pd_off_it(self):
+        from pydrake.systems.framework import DiagramBuilder
+
+        builder = DiagramBuilder()
+        device = builder.AddSystem(GaitPlayback(self.model, self.gait))
+        diagram = builder.Build()
+        context = device.GetMyContextFromRoot(diagram.CreateDefaultContext())
+        columns = [self.gait.actuators.index(a) for a in PROSTHESIS_ACTUATORS]
+        knee = self.model.index("theta_pk")
+        for tau, offset in ((0.3, 0.0), (0.9, 0.0), (0.9, 0.01)):
+            x, u, _ = self.on_gait(tau)
+            x[knee] += offset
+            device.GetInputPort("state").FixValue(context, x)
+            device.GetInputPort(GAIT_TIME).FixValue(context, [tau])
+            torque = device.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
+            expected = u[columns] - np.array([device.k_p * offset, 0.0])
+            np.testing.assert_allclose(torque, np.clip(expected, -device.u_max, device.u_max), atol=1e-9)
 
 
 class IdealWalker(Fixture):
