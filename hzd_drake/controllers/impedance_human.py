@@ -87,6 +87,7 @@ class ImpedanceHumanControl:
         names = model.actuator_names()
         self.u_max = model.effort_limits()[[names.index(a) for a in HUMAN_ACTUATORS]]
         self.u_columns = [gait.actuators.index(a) for a in HUMAN_ACTUATORS]
+        # q and v share indices on this model (planar base, 1-DOF joints), so these index both.
         self.joints = [model.plant.GetJointByName(a).position_start() for a in HUMAN_ACTUATORS]
         self.x, self.pitch = model.index("q_x"), model.index("q_pitch")
         self.stance_hip = {side: HUMAN_ACTUATORS.index(hip) for side, hip in (("right", "right_hip"), ("left", "left_hip"))}
