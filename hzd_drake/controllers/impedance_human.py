@@ -31,12 +31,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem
 
 from hzd_drake import ports
 from hzd_drake.controllers.human import HumanStatus, declare_state_outputs
 from hzd_drake.controllers.safety import clamp
 from hzd_drake.model import HUMAN_ACTUATORS, PROSTHESIS_ACTUATORS, Model
+from hzd_drake.station import make_station
 
 GAIT_TIME = "gait_time"
 RIGHT_STANCE = ("rhs", "rts", "rhl")
@@ -75,6 +76,22 @@ class GaitReference:
         return q, v, u, domain, q[self.x] + cycle * self.gait.stride_length
 
 
+class JointTracking:
+    """u = u_d − k_p (θ − θ_d) − k_d (θ̇ − θ̇_d) on the named actuators' joints, u_d from the gait's
+    torque columns, and their effort limits. q and v share indices on this model (planar base,
+    1-DOF joints), so the joint indices index both."""
+
+    def __init__(self, model: Model, gait, actuators: tuple[str, ...]):
+        names = model.actuator_names()
+        self.u_max = model.effort_limits()[[names.index(a) for a in actuators]]
+        self.u_columns = [gait.actuators.index(a) for a in actuators]
+        self.joints = [model.plant.GetJointByName(a).position_start() for a in actuators]
+
+    def torque(self, q, v, q_d, v_d, u_d, k_p: float, k_d: float) -> np.ndarray:
+        j = self.joints
+        return u_d[self.u_columns] - k_p * (q[j] - q_d[j]) - k_d * (v[j] - v_d[j])
+
+
 class ImpedanceHumanControl:
     """The tick as a plain function: (torque, status, next τ) from the state and τ. Never raises
     on its inputs; the torque is always finite and within the human actuators' effort limits."""
@@ -84,11 +101,8 @@ class ImpedanceHumanControl:
             raise ValueError("the impedance human needs the full model, not the prosthesis subsystem")
         self.config = ImpedanceHumanConfig() if config is None else config
         self.reference = GaitReference(model, gait)
-        names = model.actuator_names()
-        self.u_max = model.effort_limits()[[names.index(a) for a in HUMAN_ACTUATORS]]
-        self.u_columns = [gait.actuators.index(a) for a in HUMAN_ACTUATORS]
-        # q and v share indices on this model (planar base, 1-DOF joints), so these index both.
-        self.joints = [model.plant.GetJointByName(a).position_start() for a in HUMAN_ACTUATORS]
+        self.tracking = JointTracking(model, gait, HUMAN_ACTUATORS)
+        self.u_max = self.tracking.u_max
         self.x, self.pitch = model.index("q_x"), model.index("q_pitch")
         self.stance_hip = {side: HUMAN_ACTUATORS.index(hip) for side, hip in (("right", "right_hip"), ("left", "left_hip"))}
         self.ankle = HUMAN_ACTUATORS.index("left_ankle")
@@ -105,8 +119,8 @@ class ImpedanceHumanControl:
         q_d, v_d, u_d, domain, x_d = self.reference.at(tau)
         rate = float(np.clip(1.0 + c.clock_gain * (q[self.x] - x_d), *c.rate_bounds))
         v_d = rate * v_d
-        u_ff = u_d[self.u_columns]
-        u = u_ff - c.k_p * (q[self.joints] - q_d[self.joints]) - c.k_d * (v[self.joints] - v_d[self.joints])
+        u_ff = u_d[self.tracking.u_columns]
+        u = self.tracking.torque(q, v, q_d, v_d, u_d, c.k_p, c.k_d)
         deficit = v_d[self.x] - v[self.x]
         hip = self.stance_hip["right" if domain in RIGHT_STANCE else "left"]
         pitch_d = q_d[self.pitch] - c.lean * deficit
@@ -153,10 +167,8 @@ class GaitPlayback(LeafSystem):
     def __init__(self, model: Model, gait, k_p: float = 600.0, k_d: float = 20.0, rate_hz: float = 1000.0):
         super().__init__()
         self.reference = GaitReference(model, gait)
-        names = model.actuator_names()
-        self.u_max = model.effort_limits()[[names.index(a) for a in PROSTHESIS_ACTUATORS]]
-        self.u_columns = [gait.actuators.index(a) for a in PROSTHESIS_ACTUATORS]
-        self.joints = [model.plant.GetJointByName(a).position_start() for a in PROSTHESIS_ACTUATORS]
+        self.tracking = JointTracking(model, gait, PROSTHESIS_ACTUATORS)
+        self.u_max = self.tracking.u_max
         self.k_p, self.k_d, self.nq = k_p, k_d, model.num_positions
         self._inputs = (self.DeclareVectorInputPort(ports.STATE, 2 * self.nq), self.DeclareVectorInputPort(GAIT_TIME, 1))
         self._state = self.DeclareDiscreteState(ports.PROSTHESIS_TORQUE_SIZE)
@@ -166,8 +178,7 @@ class GaitPlayback(LeafSystem):
     def _update(self, context, discrete_state):
         x, (tau,) = (port.Eval(context) for port in self._inputs)
         q_d, v_d, u_d, _, _ = self.reference.at(float(tau))
-        u = (u_d[self.u_columns] - self.k_p * (x[self.joints] - q_d[self.joints])
-             - self.k_d * (x[self.nq:][self.joints] - v_d[self.joints]))
+        u = self.tracking.torque(x[:self.nq], x[self.nq:], q_d, v_d, u_d, self.k_p, self.k_d)
         discrete_state.get_mutable_vector(self._state).SetFromVector(
             clamp(u, self.u_max) if np.all(np.isfinite(u)) else np.zeros(ports.PROSTHESIS_TORQUE_SIZE))
         return EventStatus.Succeeded()
@@ -176,10 +187,6 @@ class GaitPlayback(LeafSystem):
 def ideal_walker(subject, gait, config: ImpedanceHumanConfig | None = None):
     """Station + impedance human + ``GaitPlayback`` prosthesis, as (diagram, station): the
     walker with a perfect device. Its ``state`` output is exported."""
-    from pydrake.systems.framework import DiagramBuilder
-
-    from hzd_drake.station import make_station
-
     builder = DiagramBuilder()
     station = make_station(subject)
     s = builder.AddNamedSystem("station", station.diagram)
