@@ -5,7 +5,11 @@ Both trackers share one core: each tick they *propose* a domain — when the cur
 guard holds or what they observe contradicts the current domain, the next domain in cycle
 order that fits the observation (normally the successor) — and switch only after the proposal persisted for
 ``debounce_s`` and the current domain lasted ``min_dwell_s`` (plus hysteresis on every force
-threshold), so a chattering contact does not make them chatter. A switch to anything but the
+threshold), so a chattering contact does not make them chatter. The proposal looks at most
+``MAX_AHEAD`` = 2 domains ahead: a flat-foot strike skips one domain, nothing in walking skips
+more, and a contact set that matches only a domain further on is a bounce, not a step. (On the
+compliant station a struck heel bounces for a few ms: searching the whole cycle turned that
+into a jump four domains ahead, one behind in effect, and the prosthesis's phase with it.) A switch to anything but the
 successor is counted on the ``anomalies`` port (a skipped or out-of-order domain is reported,
 not hidden). Phase bookkeeping: the time the current domain was entered.
 
@@ -45,6 +49,7 @@ CONTACT_FORCES = "contact_forces"
 """Truth: [f_x, f_z] of the ground on each of rh, rt, lh, lt (N), 8 numbers."""
 TRUE_DOMAIN = "true_domain"
 _TOLERANCE_S = 1e-9  # periods are not exact in floating point
+MAX_AHEAD = 2  # how far ahead in the cycle a proposal may look (module docstring)
 
 
 class _DomainTracker(LeafSystem):
@@ -100,13 +105,14 @@ class _DomainTracker(LeafSystem):
         discrete_state.set_value(s)
 
     def _propose(self, d: int, observation, s, t) -> int:
-        """The first domain after ``d`` in cycle order that fits the observation, when the
-        guard of ``d`` holds (normally the successor; a flat-foot strike skips a domain) or the
-        observation contradicts ``d``; else ``d``. A guard whose observation fits no domain
-        (a transient contact set) still moves to the successor."""
+        """The first of the ``MAX_AHEAD`` domains after ``d`` that fits the observation, when
+        the guard of ``d`` holds (normally the successor; a flat-foot strike skips a domain) or
+        the observation contradicts ``d``; else ``d``. A guard whose observation fits none of
+        them (a transient contact set) still moves to the successor; a contradiction that fits
+        none of them (a bounce) keeps ``d``."""
         guard = self._guard(d, observation, s, t)
         if guard or not self._matches(d, observation):
-            for k in range(1, len(self.names)):
+            for k in range(1, MAX_AHEAD + 1):
                 e = (d + k) % len(self.names)
                 if self._matches(e, observation):
                     return e

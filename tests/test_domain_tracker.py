@@ -104,6 +104,21 @@ class TrueTracker(unittest.TestCase):
         self.assertEqual([d for _, d in seen], list(NAMES))
         self.assertEqual(anomalies, 0)
 
+    def test_a_bouncing_heel_does_not_send_it_around_the_cycle(self):
+        """A struck heel that bounces off for 20 ms leaves a contact set that only a domain
+        four or five ahead has (lhs → {rt}: rhl; rhs → {lt}: lhl). The tracker stays put; before
+        MAX_AHEAD it jumped there, one domain behind in effect (seen on the station, session 6)."""
+        bounces = [(0.57, 0.59, "rt"), (1.07, 1.09, "lt")]  # lh off in lhs, rh off in the next rhs
+        events = [(t, set(s.split())) for t, s in ONE_CYCLE] + [(1.05, {"rh", "lt"})]
+        for start, end, left in bounces:
+            resume = max((e for e in events if e[0] <= start), key=lambda e: e[0])[1]
+            events += [(start, {left}), (end, set(resume))]
+        events.sort(key=lambda e: e[0])
+        times, rows = [0.0] + [t for t, _ in events], [self.forces({"lt"})] + [self.forces(c) for _, c in events]
+        seen, anomalies = run(TrueDomainTracker(CONFIG.true_tracker, "lhl"), zoh(times, rows), CONTACT_FORCES, 1.2)
+        self.assertEqual([d for _, d in seen], list(NAMES) + ["rhs"])
+        self.assertEqual(anomalies, 0)
+
 
 class ScriptedFoot(LeafSystem):
     """A scripted foot load: the reaction-force list a plant would give, with the spring

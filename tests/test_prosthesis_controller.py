@@ -330,6 +330,36 @@ class OptimizedGaitTest(unittest.TestCase):
                         bound = np.abs(n.joint_residual[k]) + 1.0 + AMPRO3.reflected_inertia_kgm2 * np.abs(dqdd)
                         self.assertTrue(np.all(error <= bound), (error, n.joint_residual[k], dqdd))
 
+    def test_with_the_load_cell_measured_the_torque_moves_only_through_the_drives_inertia(self):
+        """In swing (lts, lhl: no prosthesis contact), with F_f measured under the gait's torque
+        u_g, the base rows of eq. (2) fix the base accelerations to the joint ones, so the QP's
+        torque is u_g + M_s Δq̈ + r: M_s the Schur complement of the base block of D̄, Δq̈ the QP's
+        joint accelerations minus the gait's, r the subsystem model's joint residual. M_s is
+        N²J_rotor to within 5 %: the links add almost nothing, so a 100 rad/s² demand moves the
+        torque by ~20 N·m per tick (docs/findings.md §5). Demands off the gait: a stiffer ν_pd at
+        a shifted phase."""
+        control = ProsthesisControl(MODEL, self.gait, "sensor", CONFIG.replace(k_p=400.0, k_d=40.0))
+        rotor = AMPRO3.reflected_inertia_kgm2
+        gait_joints = [Model(reference_subject(1)).index(n) for n in ("theta_pk", "theta_pa")]
+        largest = 0.0
+        for domain in ("lts", "lhl"):
+            n = self.nodes[domain]
+            for k in range(len(n.t)):
+                encoders, imu, load_cell, insole = n.sensors(k, MODEL)
+                memory = Memory(index(domain), -float(n.t[k]) - 0.03)
+                command = control.tick(0.0, encoders, imu, load_cell, insole, index(domain), memory)
+                _, solution, terms = control.last
+                D = terms.D
+                schur = D[3:, 3:] - D[3:, :3] @ np.linalg.solve(D[:3, :3], D[:3, 3:])
+                dqdd = solution.qdd[3:] - self.gait.domains[domain].a[k, gait_joints]
+                predicted = n.torque[k] + schur @ dqdd + n.joint_residual[k]
+                largest = max(largest, np.abs(dqdd).max())
+                with self.subTest(domain=domain, node=k):
+                    self.assertEqual(command.status, Status.OK)
+                    np.testing.assert_allclose(solution.u, predicted, atol=1e-5)
+                    np.testing.assert_allclose(schur, rotor * np.eye(2), atol=0.05 * rotor)
+        self.assertGreater(largest, 20.0)  # the demands are really off the gait
+
     def test_qp_on_perturbed_gait_states_keeps_dynamics_clf_and_kkt_and_a_second_solver_agrees(self):
         control = ProsthesisControl(MODEL, self.gait, "sensor")
         clarabel = ProsthesisControl(MODEL, self.gait, "sensor", solver="clarabel")
