@@ -293,7 +293,7 @@ def simulate(loop: ClosedLoop, duration: float, *, initial_state=None, criteria:
     q, v = gait_state(loop.model, loop.gait) if initial_state is None else initial_state
     simulator = Simulator(loop.diagram)
     root = simulator.get_mutable_context()
-    loop.station.model.plant.SetPositionsAndVelocities(loop.station.plant_context(root), np.concatenate([q, v]))
+    loop.station.set_state(root, q, v)
     for setup in loop.setup:
         setup(root)
     monitor = _FallMonitor(loop, criteria)

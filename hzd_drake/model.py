@@ -5,6 +5,10 @@ Coordinates (paper §II): q = (q_l, q_f, q_s) ∈ ℝ¹² — q_l the human (flo
 and the hips, left knee and left ankle), q_f the 3-DOF socket joint (a weld in Drake: no
 coordinates, its reaction force is F_f) and q_s the prosthesis knee and ankle — plus the two
 ground springs q_rs, q_ls: 14 in the paper's count, 11 in Drake's.
+
+``socket=`` (a ``sensors.SocketConfig`` with stiffness) replaces the weld by a planar joint held
+by a linear bushing, the wearer–device interface of the contact station: three more Drake
+coordinates, which the paper-named ``index`` skips (``SOCKET_JOINT``).
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from pydrake.multibody.plant import (
     MultibodyPlant,
     MultibodyPlantConfig,
 )
-from pydrake.multibody.tree import JacobianWrtVariable, PrismaticSpring
+from pydrake.multibody.tree import JacobianWrtVariable, LinearBushingRollPitchYaw, PrismaticSpring
 from pydrake.systems.framework import DiagramBuilder
 
 from hzd_drake import urdf
@@ -69,6 +73,7 @@ HUMAN_ACTUATORS = ("left_hip", "left_knee", "left_ankle", "right_hip")
 PROSTHESIS_ACTUATORS = ("prosthesis_knee", "prosthesis_ankle")
 CONTACT_POINTS = ("rh", "rt", "lh", "lt")
 GROUND_NAME = "ground"
+SOCKET_JOINT = "socket"
 GROUND_STIFFNESS_N_PER_M = 1.0e10
 """Large but finite: Drake 1.51 computes no contact against an infinitely stiff ground."""
 
@@ -98,11 +103,17 @@ class Model:
         ground: bool = False,
         discrete_contact_approximation: str = "sap",
         damped: bool = True,
+        socket=None,
     ):
         self.subject = subject
         self.subsystem = subsystem
         files = urdf.model_files(subject)
         self.urdf_text = files[f"{subject.name}_prosthesis.urdf" if subsystem else f"{subject.name}.urdf"]
+        compliant = socket is not None and socket.compliant
+        if compliant:
+            if subsystem:
+                raise ValueError("the prosthesis subsystem has no socket joint to make compliant")
+            self.urdf_text = urdf.compliant_socket(self.urdf_text)
         if builder is None:
             self.plant = MultibodyPlant(time_step)
             self.scene_graph = None
@@ -121,6 +132,7 @@ class Model:
                 joint = self.plant.get_joint(i)
                 if joint.num_velocities() == 1:
                     joint.set_default_damping(0.0)
+        self.socket_bushing = self._add_socket_bushing(socket) if compliant else None
         if ground:
             self._add_ground()
         self.plant.Finalize()
@@ -133,6 +145,16 @@ class Model:
         self.context = self.plant.CreateDefaultContext()
         if self.plant.num_actuators():
             self.plant.get_actuation_input_port().FixValue(self.context, np.zeros(self.plant.num_actuators()))
+
+    def _add_socket_bushing(self, socket) -> LinearBushingRollPitchYaw:
+        """The interface's stiffness and damping between the socket joint's two frames (they
+        coincide when it is unloaded); the same constants about and along every axis, so the
+        planar joint's orientation does not matter."""
+        joint = self.plant.GetJointByName(SOCKET_JOINT)
+        return self.plant.AddForceElement(LinearBushingRollPitchYaw(
+            joint.frame_on_parent(), joint.frame_on_child(),
+            [socket.stiffness_nm_per_rad] * 3, [socket.damping_nm_s_per_rad] * 3,
+            [socket.stiffness_n_per_m] * 3, [socket.damping_n_s_per_m] * 3))
 
     def _add_ground(self) -> None:
         props = ProximityProperties()

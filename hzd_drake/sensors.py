@@ -13,7 +13,8 @@ What each one measures (``hzd_drake.ports`` layouts):
 * thigh IMU: pitch, pitch rate and (v_x, v_z) of the socket frame q̄_B (paper §II: the base
   coordinates of the prosthesis subsystem "are measured by an IMU"), plus bias and noise. The
   IMU sits on the iWalk; the socket weld gives it the socket's orientation.
-* load cell: F_f of eq. (2), the weld's reaction force in the load-cell (socket) frame.
+* load cell: F_f of eq. (2), the weld's reaction force in the load-cell (socket) frame (the
+  bushing's force on a compliant socket, ``SocketConfig``).
 * insole: F_gz, M_gy on the prosthesis foot, measured inside the shoe above the ground spring
   (§II) — the force the foot receives through the ``right_ground_spring`` joint — with a
   moving average over N scans (the AMPRO3 pipeline's lag).
@@ -28,7 +29,7 @@ from pydrake.multibody.math import SpatialForce
 from pydrake.systems.framework import LeafSystem
 
 from hzd_drake import ports
-from hzd_drake.model import Model
+from hzd_drake.model import SOCKET_JOINT, Model
 from hzd_drake.yaml_config import load_strict
 
 CONFIG_PATH = Path(__file__).parent / "config" / "sensors.yaml"
@@ -103,6 +104,21 @@ class SafetyConfig:
 
 
 @dataclass
+class SocketConfig:
+    """The wearer–device interface as a planar bushing between thigh and socket link
+    (``Model(socket=...)``); zero stiffness welds them, as the gait's exact model does."""
+
+    stiffness_n_per_m: float = 0.0
+    damping_n_s_per_m: float = 0.0
+    stiffness_nm_per_rad: float = 0.0
+    damping_nm_s_per_rad: float = 0.0
+
+    @property
+    def compliant(self) -> bool:
+        return self.stiffness_n_per_m > 0 or self.stiffness_nm_per_rad > 0
+
+
+@dataclass
 class StationConfig:
     """All station parameters; ``config/sensors.yaml`` holds the values and their sources."""
 
@@ -113,6 +129,7 @@ class StationConfig:
     prosthesis_tracker: ProsthesisTrackerConfig = field(default_factory=ProsthesisTrackerConfig)
     true_tracker: TrueTrackerConfig = field(default_factory=TrueTrackerConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    socket: SocketConfig = field(default_factory=SocketConfig)
 
 
 def load_config(path: Path | str = CONFIG_PATH) -> StationConfig:
@@ -148,6 +165,9 @@ def check_config(config: StationConfig) -> None:
                 raise ValueError(f"{key} must be at least 1, got {x}")
             elif not x >= 0:
                 raise ValueError(f"{key} must be ≥ 0, got {x}")
+    socket = config.socket
+    if socket.compliant and not (socket.stiffness_n_per_m > 0 and socket.stiffness_nm_per_rad > 0):
+        raise ValueError("socket: a compliant socket needs both stiffnesses > 0 (one of them 0 leaves it free)")
     for name in ("prosthesis_tracker", "true_tracker"):
         tracker = getattr(config, name)
         if not tracker.off_n < tracker.on_n:
@@ -200,9 +220,16 @@ def imu_truth(model: Model, context) -> np.ndarray:
     return np.array([pitch, -velocity.rotational()[1], velocity.translational()[0], velocity.translational()[2]])
 
 
-def load_cell_truth(model: Model, forces: list) -> np.ndarray:
-    """F_f = [f_x, f_z, m]: the same quantity as ``Model.socket_reaction``, from the port value."""
-    return _planar(_joint_force(model, forces, "socket"))
+def load_cell_truth(model: Model, forces: list, context=None) -> np.ndarray:
+    """F_f = [f_x, f_z, m] on the socket link in its frame: the same quantity as
+    ``Model.socket_reaction``, from the port value; on a compliant socket the bushing's force
+    (the planar joint itself carries nothing in its plane), from the plant ``context``."""
+    bushing = model.socket_bushing
+    if bushing is not None:  # C is the planar joint's frame (z along the joint axis): re-express in the body's
+        F_C_C = bushing.CalcBushingSpatialForceOnFrameC(context)
+        R_BC = bushing.frameC().GetFixedPoseInBodyFrame().rotation()
+        return _planar(SpatialForce(R_BC.multiply(F_C_C.rotational()), R_BC.multiply(F_C_C.translational())))
+    return _planar(_joint_force(model, forces, SOCKET_JOINT))
 
 
 def insole_truth(model: Model, context, forces: list) -> np.ndarray:
@@ -328,7 +355,7 @@ class LoadCell(_SampledSensor):
                          reactions=True)
 
     def truth(self, context):
-        return load_cell_truth(self.model, self._forces(context))
+        return load_cell_truth(self.model, self._forces(context), self._plant_context(context))
 
     def _sample(self, context, x):
         return self.truth(context) + gaussian(self.config.seed, self._sample_index(context), self._noise)

@@ -38,7 +38,7 @@ from hzd_drake.domain_tracker import (
     ProsthesisDomainTracker,
     TrueDomainTracker,
 )
-from hzd_drake.model import CONTACT_POINTS, HUMAN_ACTUATORS, PROSTHESIS_ACTUATORS, Model
+from hzd_drake.model import CONTACT_POINTS, HUMAN_ACTUATORS, PROSTHESIS_ACTUATORS, SOCKET_JOINT, Model
 from hzd_drake.render import standing_positions
 from hzd_drake.sensors import Encoders, Insole, LoadCell, StationConfig, ThighImu, load_config
 from hzd_drake.subject import Subject
@@ -92,9 +92,17 @@ class Station:
     diagram: object
     model: Model
     config: StationConfig
+    state_rows: np.ndarray  # plant-state index of each entry of the exported ``state`` (rigid layout)
 
     def plant_context(self, root_context):
         return self.model.plant.GetMyContextFromRoot(root_context)
+
+    def set_state(self, root_context, q, v) -> None:
+        """Put the full model's (q, v) (the exported ``state`` layout) into the plant; a
+        compliant socket starts undeflected."""
+        x = np.zeros(self.model.plant.num_multibody_states())
+        x[self.state_rows] = np.concatenate([q, v])
+        self.model.plant.SetPositionsAndVelocities(self.plant_context(root_context), x)
 
     def lock_joints(self, root_context, names: tuple[str, ...] | None = None) -> None:
         """Lock the named joints (default: every actuated one — the standing stand) where
@@ -156,7 +164,7 @@ def make_station(subject: Subject, config: StationConfig | None = None, *, time_
     ``initial_domain`` seeds both trackers; ``meshcat`` adds a visualizer."""
     config = load_config() if config is None else config
     builder = DiagramBuilder()
-    model = Model(subject, time_step=time_step, builder=builder, ground=True)
+    model = Model(subject, time_step=time_step, builder=builder, ground=True, socket=config.socket)
     plant = model.plant
     _add_actuation(builder, model)
     sensors = _add_sensors(builder, model, config)
@@ -173,7 +181,13 @@ def make_station(subject: Subject, config: StationConfig | None = None, *, time_
         builder.ExportOutput(tracker.GetOutputPort(name), name)
     for name in (TRUE_DOMAIN, f"{TRUE_DOMAIN}_time", f"{TRUE_DOMAIN}_anomalies"):
         builder.ExportOutput(truth.GetOutputPort(name), name)
-    builder.ExportOutput(plant.get_state_output_port(), ports.STATE)
+    rows = _state_rows(model)
+    if np.array_equal(rows, np.arange(plant.num_multibody_states())):
+        builder.ExportOutput(plant.get_state_output_port(), ports.STATE)
+    else:  # a compliant socket's coordinates are not the full model's
+        select = builder.AddNamedSystem("state_selector", MatrixGain(np.eye(plant.num_multibody_states())[rows]))
+        builder.Connect(plant.get_state_output_port(), select.get_input_port())
+        builder.ExportOutput(select.get_output_port(), ports.STATE)
     builder.ExportOutput(contacts.get_output_port(), CONTACT_FORCES)
     if meshcat is not None:
         from pydrake.geometry import MeshcatVisualizer
@@ -181,4 +195,16 @@ def make_station(subject: Subject, config: StationConfig | None = None, *, time_
         MeshcatVisualizer.AddToBuilder(builder, model.scene_graph, meshcat)
     diagram = builder.Build()
     diagram.set_name("station")
-    return Station(diagram, model, config)
+    return Station(diagram, model, config, rows)
+
+
+def _state_rows(model: Model) -> np.ndarray:
+    """Plant-state rows of the full model's [q; v]: all but a compliant socket's coordinates
+    (the planar joint's, positions and velocities alike on this planar model)."""
+    plant = model.plant
+    keep = np.ones(plant.num_positions(), dtype=bool)
+    if model.socket_bushing is not None:
+        joint = plant.GetJointByName(SOCKET_JOINT)
+        keep[joint.position_start():joint.position_start() + joint.num_positions()] = False
+    rows = np.flatnonzero(keep)
+    return np.concatenate([rows, plant.num_positions() + rows])

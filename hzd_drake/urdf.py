@@ -161,3 +161,11 @@ def dynamics_text(urdf_text: str) -> str:
             link.remove(child)
     return ET.tostring(root, encoding="unicode")
 
+
+def compliant_socket(urdf_text: str) -> str:
+    """The full model's URDF with its socket weld made a planar joint (x–z plane, pitch about
+    y), for ``Model(socket=...)`` to hold with a bushing."""
+    weld = '<joint name="socket" type="fixed">'
+    if urdf_text.count(weld) != 1:
+        raise ValueError("the URDF has no single fixed socket joint to make compliant")
+    return urdf_text.replace(weld, '<joint name="socket" type="planar">\n    <axis xyz="0 1 0" />')

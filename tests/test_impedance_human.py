@@ -131,7 +131,7 @@ class IdealWalker(Fixture):
         simulator = Simulator(diagram)
         context = simulator.get_mutable_context()
         q, v = gait_state(self.model, self.gait)
-        station.model.plant.SetPositionsAndVelocities(station.plant_context(context), np.concatenate([q, v]))
+        station.set_state(context, q, v)
         simulator.Initialize()
         z, x_index = self.model.index("q_z"), self.model.index("q_x")
         duration = 3.0 * self.gait.period

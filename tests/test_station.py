@@ -64,3 +64,43 @@ class Standing(unittest.TestCase):
 
 if __name__ == "__main__":
     unittest.main()
+
+
+class CompliantSocket(unittest.TestCase):
+    """``sensors.SocketConfig``: the weld replaced by a bushing (the wearer–device interface)."""
+
+    def test_standing_the_load_cell_balances_the_prosthesis_and_the_socket_deflects_by_load_over_stiffness(self):
+        """Free body of everything below the load cell, standing still: F_f = m g − (ground
+        force on the right sole), for the weld and for the bushing (which carries less: the
+        softer leg unloads onto the other); the bushing deflects |F_f| / k."""
+        import dataclasses
+
+        from hzd_drake.model import SOCKET_JOINT
+        from hzd_drake.sensors import SocketConfig, load_config
+
+        below = ("prosthesis_socket", "prosthesis_shank", "prosthesis_foot", "right_sole")
+        for socket in (SocketConfig(), SocketConfig(5e4, 550.0, 3000.0, 40.0)):
+            station = make_station(SUBJECT, dataclasses.replace(load_config(), socket=socket))
+            plant = station.model.plant
+            simulator = standing_simulator(station)
+            simulator.AdvanceTo(1.0)
+            root = simulator.get_context()
+            f_x, f_z, _ = station.diagram.GetOutputPort(TRUTH[ports.LOAD_CELL]).Eval(root)
+            ground = station.diagram.GetOutputPort("contact_forces").Eval(root).reshape(4, 2)[:2].sum(axis=0)
+            weight = sum(plant.GetBodyByName(b).default_mass() for b in below) * 9.81
+            with self.subTest(compliant=socket.compliant):
+                self.assertGreater(-f_z, 100.0)  # it carries the body above it
+                np.testing.assert_allclose([f_x, f_z], [-ground[0], weight - ground[1]], atol=0.01 * abs(f_z))
+                x = plant.GetPositionsAndVelocities(station.plant_context(root))
+                np.testing.assert_array_equal(station.diagram.GetOutputPort(ports.STATE).Eval(root), x[station.state_rows])
+                self.assertEqual(station.state_rows.size, 22)
+        offset = plant.GetJointByName(SOCKET_JOINT).get_translation(station.plant_context(root))
+        np.testing.assert_allclose(np.linalg.norm(offset), np.hypot(f_x, f_z) / 5e4, rtol=0.05)
+
+    def test_one_stiffness_alone_is_refused(self):
+        import dataclasses
+
+        from hzd_drake.sensors import SocketConfig, check_config, load_config
+
+        with self.assertRaisesRegex(ValueError, "socket"):
+            check_config(dataclasses.replace(load_config(), socket=SocketConfig(5e4, 550.0, 0.0, 0.0)))

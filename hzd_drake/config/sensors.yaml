@@ -59,3 +59,12 @@ safety:
   torque_limit_nm: [140.0, 160.0]  # knee, ankle: the URDF effort limits (MyoSuite OSL scale)
   slew_nm_per_s: 5000.0   # estimate: 45 N·m per 111 Hz tick, above human torque rise rates
   fault_damping_nm_s_per_rad: 2.0  # damped mode on a fault while the encoders are fresh
+socket:
+  # The wearer–device interface: the iWalk's straps and padding on the bent shank, as a planar
+  # bushing between thigh and socket link (model.Model(socket=...)); 0 welds them. Estimates:
+  # soft tissue under a socket, tens of kN/m and a few kN·m/rad; damping ratio ~0.5 with the
+  # 6 kg prosthesis (0.5 kg·m² about the socket).
+  stiffness_n_per_m: 0.0
+  damping_n_s_per_m: 0.0
+  stiffness_nm_per_rad: 0.0
+  damping_nm_s_per_rad: 0.0

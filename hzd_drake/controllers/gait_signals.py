@@ -22,9 +22,7 @@ from pydrake.multibody.tree import JacobianWrtVariable
 from hzd_drake.controllers.bench import sensor_vectors
 from hzd_drake.controllers.gait import prosthesis_contacts
 from hzd_drake.controllers.subsystem import ContactSet
-from hzd_drake.model import PROSTHESIS_ACTUATORS, Model
-
-SOCKET_JOINT = "socket"
+from hzd_drake.model import PROSTHESIS_ACTUATORS, SOCKET_JOINT, Model
 
 
 @dataclass(frozen=True)
