@@ -241,8 +241,11 @@ def _ipopt_iterations(text: str) -> int | None:
 
 def guess_from_gait(program: GaitProgram, gait) -> np.ndarray:
     """A decision vector for ``program`` from an optimized ``gait`` on any mesh: nodes resampled
-    within each domain (Hermite on (q, q̇) and (q̇, q̈), linear in a and the forces), the §III
-    parameters and impulses copied. Mesh refinement: solve coarse, then warm-start fine."""
+    within each domain (Hermite on (q, q̇) and (q̇, q̈); q̈, u and the forces quadratic through each
+    Hermite–Simpson interval's node, midpoint and node, the profile the scheme itself assumes),
+    the §III parameters and impulses copied. Mesh refinement: solve coarse, then warm-start
+    fine. (Linear interpolation of q̈ and the forces left dynamics and output residuals of up to
+    27 on a 16-interval mesh from the 8-interval gait; quadratic: see the test.)"""
     prog = program.prog
     x = prog.GetInitialGuess(prog.decision_variables())
 
@@ -253,16 +256,30 @@ def guess_from_gait(program: GaitProgram, gait) -> np.ndarray:
         d = gait.domains[dv.name]
         t = dv.node_fraction * d.duration
         linear = lambda nodes: np.array([np.interp(t, d.t, column) for column in np.asarray(nodes).T]).T
+        quadratic = lambda nodes: _simpson_quadratic(d.t, np.asarray(nodes), t)
         q = np.array([gait.sample(d.start + min(ti, d.duration * (1 - 1e-12)))[0] for ti in t])
         q[:, gait.coordinates.index("q_x")] = linear(d.q)[:, gait.coordinates.index("q_x")]
         put(dv.q, q)
         put(dv.v, np.array([_hermite_rate(d, ti) for ti in t]))
-        put(dv.a, linear(d.a))
-        put(dv.u, linear(d.u) / U_SCALE)
+        put(dv.a, quadratic(d.a))
+        put(dv.u, quadratic(d.u) / U_SCALE)
         if d.lam.size:
-            put(dv.lam, linear(d.lam) / F_SCALE)
+            put(dv.lam, quadratic(d.lam) / F_SCALE)
     gait.put_parameters(program, put)
     return x
+
+
+def _simpson_quadratic(t_nodes: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Rows of ``values`` (one per node; 2K+1 nodes, the odd ones midpoints) at times ``t``: the
+    quadratic through each interval's node, midpoint and node (Lagrange)."""
+    intervals = (len(t_nodes) - 1) // 2
+    k = np.clip(np.searchsorted(t_nodes[::2], t, side="right") - 1, 0, intervals - 1)
+    t0, t1, t2 = (t_nodes[2 * k + i] for i in range(3))
+    y0, y1, y2 = (values[2 * k + i] for i in range(3))
+    l0 = (t - t1) * (t - t2) / ((t0 - t1) * (t0 - t2))
+    l1 = (t - t0) * (t - t2) / ((t1 - t0) * (t1 - t2))
+    l2 = (t - t0) * (t - t1) / ((t2 - t0) * (t2 - t1))
+    return l0[:, None] * y0 + l1[:, None] * y1 + l2[:, None] * y2
 
 
 def _hermite_rate(d, t: float) -> np.ndarray:

@@ -154,3 +154,30 @@ class CoarseSolveTest(unittest.TestCase):
         self.assertLessEqual(max_violation(program, x), 1e-6)
         self.assertGreater(gait.stride_length, 0.3)  # it walks forward
         self.assertTrue(0.5 < gait.period < 2.0)
+
+
+class MeshRefinementGuessTest(unittest.TestCase):
+    def test_simpson_quadratic_is_exact_on_piecewise_quadratics(self):
+        from hzd_drake.gait_optimization import _simpson_quadratic
+
+        t_nodes = np.array([0.0, 0.1, 0.2, 0.35, 0.5])  # two intervals, midpoints at 0.1 and 0.35
+        # continuous at the shared node 0.2, as an interpolated trajectory is
+        f = lambda t: np.column_stack([np.where(t < 0.2, 3 * t**2 - t, -2 * t**2 + 5 * t - 1.0), np.ones_like(t)])
+        t = np.linspace(0.0, 0.5, 23)
+        np.testing.assert_allclose(_simpson_quadratic(t_nodes, f(t_nodes), t), f(t), atol=1e-12)
+
+    def test_the_shipped_gait_on_a_twice_finer_mesh_starts_near_its_dynamics(self):
+        """8 → 16 intervals: every node's dynamics residual (N·m or N) stays below 10; with linear
+        accelerations and forces it reached 26."""
+        import dataclasses
+
+        from hzd_drake.gait import load_shipped_gait
+        from hzd_drake.gait_optimization import guess_from_gait
+
+        gait = load_shipped_gait(2)
+        program = GaitProgram(REFERENCE_SUBJECTS[2], subject_data(2), dataclasses.replace(gait.options, intervals=16))
+        prog = program.prog
+        x = guess_from_gait(program, gait)
+        worst = max(np.abs(b.evaluator().Eval(prog.GetBindingVariableValues(b, x))).max()
+                    for b in prog.GetAllConstraints() if b.evaluator().get_description().startswith("dynamics_"))
+        self.assertLess(worst, 10.0)
