@@ -14,7 +14,9 @@ Ports (``hzd_drake.ports`` layouts). Inputs: ``prosthesis_torque`` (2), ``human_
 Prosthesis outputs (``PROSTHESIS_OUTPUTS``): the four sensor readings and the prosthesis
 tracker's domain, entry time and anomaly count. Truth outputs: ``state``, ``contact_forces``,
 ``true_encoders``, ``true_imu``, ``true_load_cell``, ``true_insole``, ``true_domain`` (+ ``_time``,
-``_anomalies``).
+``_anomalies``). ``state`` is always the full model's [q; v] (``Model``'s layout): a compliant socket
+(``sensors.SocketConfig``) adds plant coordinates that it leaves out; ``Station.set_state`` puts
+a full-model state into the plant.
 """
 
 from __future__ import annotations
