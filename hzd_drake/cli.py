@@ -311,12 +311,13 @@ def cmd_bench(args) -> None:
                 print(f"trajopt: subject {number}, {solver} ...", flush=True)
                 gait, stages = optimize(subject, hd.subject_data(number), GaitOptions(intervals=SHIPPED_INTERVALS),
                                         solver, progress=lambda line: None)
-                result["trajopt"].setdefault(subject.name, {})[solver] = {
+                run = result["trajopt"].setdefault(subject.name, {})[solver] = {
                     "solve_time_s": gait.solve_time_s, "success": stages[-1].report.success,
                     "iterations": _total_iterations(stages),
                     "stages": [{"intervals": st.intervals, "solve_time_s": st.report.solve_time_s,
                                 "iterations": st.report.iterations} for st in stages],
                     "max_constraint_violation": gait.max_constraint_violation}
+                print(f"  {json.dumps(run)}", flush=True)  # each solve as it ends: they take minutes
     print("controller ticks ...", flush=True)
     ticks = tick_benchmark()
     result["controller_tick_ms"] = {
