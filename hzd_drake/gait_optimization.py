@@ -199,9 +199,6 @@ def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 
         # SPRAL's default (matching-based) scaling costs 4x the factorization itself here; the
         # variables are already scaled to order one (collocation module docstring).
         options.SetOption(sid, "spral_scaling", "none")
-        # The limited-memory Hessian keeps 6 pairs by default; 100 cut subject 2's 2-interval
-        # solve from the seed from 660 iterations (152 s) to 128 (63 s), at the same optimum.
-        options.SetOption(sid, "limited_memory_max_history", 100)
     else:
         options.SetOption(sid, "Major iterations limit", max_iterations)
         options.SetOption(sid, "Major optimality tolerance", optimality_tolerance)
