@@ -9,8 +9,8 @@ threshold), so a chattering contact does not make them chatter. The proposal loo
 ``MAX_AHEAD`` = 2 domains ahead: a flat-foot strike skips one domain, nothing in walking skips
 more, and a contact set that matches only a domain further on is a bounce, not a step. (On the
 compliant station a struck heel bounces for a few ms: searching the whole cycle turned that
-into a jump four domains ahead, one behind in effect, and the prosthesis's phase with it.) A switch to anything but the
-successor is counted on the ``anomalies`` port (a skipped or out-of-order domain is reported,
+into a jump four domains ahead, one behind in effect, and the prosthesis's phase with it.) A
+switch to anything but the successor is counted on the ``anomalies`` port (a skipped or out-of-order domain is reported,
 not hidden). Phase bookkeeping: the time the current domain was entered.
 
 * ``TrueDomainTracker``: from the plant's per-point contact forces; the guards are the hybrid

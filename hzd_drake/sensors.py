@@ -12,7 +12,8 @@ What each one measures (``hzd_drake.ports`` layouts):
   the difference of two quantized positions over one drive period.
 * thigh IMU: pitch, pitch rate and (v_x, v_z) of the socket frame q̄_B (paper §II: the base
   coordinates of the prosthesis subsystem "are measured by an IMU"), plus bias and noise. The
-  IMU sits on the iWalk; the socket weld gives it the socket's orientation.
+  IMU sits on the iWalk; the socket weld gives it the socket's orientation (with a compliant
+  socket it reads the socket link, below the bushing: the subsystem's base).
 * load cell: F_f of eq. (2), the weld's reaction force in the load-cell (socket) frame (the
   bushing's force on a compliant socket, ``SocketConfig``).
 * insole: F_gz, M_gy on the prosthesis foot, measured inside the shoe above the ground spring
@@ -237,7 +238,7 @@ def load_cell_truth(model: Model, forces: list, context=None) -> np.ndarray:
     ``Model.socket_reaction``, from the port value; on a compliant socket the bushing's force
     (the planar joint itself carries nothing in its plane), from the plant ``context``."""
     bushing = model.socket_bushing
-    if bushing is not None:  # C is the planar joint's frame (z along the joint axis): re-express in the body's
+    if bushing is not None:  # C is the planar joint's frame (z along its axis): re-express in the body's
         F_C_C = bushing.CalcBushingSpatialForceOnFrameC(context)
         R_BC = bushing.frameC().GetFixedPoseInBodyFrame().rotation()
         return _planar(SpatialForce(R_BC.multiply(F_C_C.rotational()), R_BC.multiply(F_C_C.translational())))
@@ -367,7 +368,9 @@ class LoadCell(_SampledSensor):
                          reactions=True)
 
     def truth(self, context):
-        return load_cell_truth(self.model, self._forces(context), self._plant_context(context))
+        # The plant context only for a bushing: the weld's force is on the reaction port already.
+        plant_context = self._plant_context(context) if self.model.socket_bushing is not None else None
+        return load_cell_truth(self.model, self._forces(context), plant_context)
 
     def _sample(self, context, x):
         return self.truth(context) + gaussian(self.config.seed, self._sample_index(context), self._noise)
