@@ -51,6 +51,19 @@ def _fault(text: str):
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
+def _solver_option(text: str) -> tuple[str, int | float | str]:
+    """argparse type: a solver option ``NAME=VALUE``; VALUE an int, else a float, else a string."""
+    name, sep, value = text.partition("=")
+    if not (sep and name.strip() and value.strip()):
+        raise argparse.ArgumentTypeError(f"must be NAME=VALUE, got {text!r}")
+    for kind in (int, float):
+        try:
+            return name.strip(), kind(value)
+        except ValueError:
+            pass
+    return name.strip(), value.strip()
+
+
 def _output(path: str, flag: str, directory: bool = False) -> Path:
     """``path`` of an output file (or folder), refused before any work is done if it cannot be
     written: it exists as the other kind, or its nearest existing ancestor is not a writable
@@ -193,7 +206,8 @@ def cmd_optimize(args) -> None:
     options = GaitOptions(intervals=args.intervals, period_bounds=(low, high))
     gait, stages = optimize(subject, data, options, args.solver, warm_start=warm,
                             human_data_path=args.human_data, progress=lambda line: print(line, flush=True),
-                            max_iterations=args.max_iterations, tolerance=args.tolerance, verbose=not args.quiet)
+                            max_iterations=args.max_iterations, tolerance=args.tolerance, verbose=not args.quiet,
+                            solver_options=dict(args.solver_option))
     gait.save(out)
     report = stages[-1].report
     result = {
@@ -381,6 +395,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stride period × the scaled stride time (default 0.5 2: free; 0.9 1.1 paces it)")
     p.add_argument("--max-iterations", type=_positive_int, default=3000)
     p.add_argument("--tolerance", type=_positive_float, default=1e-6)
+    p.add_argument("--solver-option", action="append", type=_solver_option, default=[], metavar="NAME=VALUE",
+                   help="an option of the solver, by its own name (repeatable; e.g. limited_memory_max_history=20)")
     p.add_argument("--quiet", action="store_true", help="no solver progress output")
     p = command("stability", cmd_stability, "periodic-orbit certificate of a gait")
     p.add_argument("--gait", help="gait file (default: the shipped gait of --subject)")

@@ -170,12 +170,14 @@ def max_violation(program: GaitProgram, x: np.ndarray) -> float:
 
 
 def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 3000, tolerance: float = 1e-6,
-          optimality_tolerance: float = 1e-3, verbose: bool = False, initial_guess=None) -> SolveReport:
+          optimality_tolerance: float = 1e-3, verbose: bool = False, initial_guess=None,
+          solver_options: dict | None = None) -> SolveReport:
     """Solve from ``initial_guess`` (a seed dict, or a decision vector; default: the human-data
     seed) with IPOPT or SNOPT. ``tolerance`` bounds the constraint violation, which is what
     makes the result a gait; ``optimality_tolerance`` the (scaled) KKT error — loose, because
     with the limited-memory Hessian Drake gives IPOPT the last digits of optimality cost far
-    more iterations than they are worth."""
+    more iterations than they are worth. ``solver_options`` (name → value) are set last, so they
+    override these defaults (IPOPT's and SNOPT's own option names)."""
     if solver not in SOLVERS:
         raise ValueError(f"solver must be one of {sorted(SOLVERS)}, got {solver!r}")
     if isinstance(initial_guess, np.ndarray):
@@ -210,8 +212,15 @@ def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 
         options.SetOption(sid, "Total real workspace", 10**7)
         if verbose:
             options.SetOption(sid, "Print file", "/dev/stdout")
+    for name, value in (solver_options or {}).items():
+        options.SetOption(sid, name, value)
     start = time.perf_counter()
-    result = engine.Solve(program.prog, program.prog.GetInitialGuess(program.prog.decision_variables()), options)
+    try:
+        result = engine.Solve(program.prog, program.prog.GetInitialGuess(program.prog.decision_variables()), options)
+    except RuntimeError as error:  # Drake reports a refused option name or value only here
+        if "option" not in str(error):
+            raise
+        raise ValueError(f"{solver} refused a solver option: {error}") from None
     elapsed = time.perf_counter() - start
     details = result.get_solver_details()
     status = str(details.ConvertStatusToString()) if solver == "ipopt" else _snopt_status(details.info)

@@ -365,6 +365,28 @@ def test_optimize_passes_the_period_bounds_on(capsys, tmp_path):
     assert optimize.call_args.args[2].period_bounds == (0.9, 1.1)
 
 
+def test_optimize_passes_solver_options_on_with_their_types(capsys, tmp_path):
+    with mock.patch("hzd_drake.optimize.optimize", side_effect=RuntimeError("stop")) as optimize, \
+            pytest.raises(RuntimeError, match="stop"):
+        main(["optimize", "--solver-option", "limited_memory_max_history=20", "--solver-option", "bound_push=1e-3",
+              "--solver-option", "mu_strategy=monotone", "--out", str(tmp_path / "g.json")])
+    assert optimize.call_args.kwargs["solver_options"] == {
+        "limited_memory_max_history": 20, "bound_push": 1e-3, "mu_strategy": "monotone"}
+
+
+@pytest.mark.parametrize("text", ["tol", "=3", "tol="])
+def test_optimize_refuses_a_malformed_solver_option(capsys, tmp_path, text):
+    with mock.patch("hzd_drake.optimize.solve") as solve:
+        assert_refused(capsys, "must be NAME=VALUE", "optimize", "--solver-option", text, "--out", tmp_path / "g.json")
+    solve.assert_not_called()
+
+
+def test_optimize_refuses_an_option_the_solver_does_not_know_and_writes_nothing(capsys, tmp_path):
+    assert_refused(capsys, "ipopt refused a solver option", "optimize", "--intervals", "1", "--solver-option",
+                   "no_such_option=3", "--out", tmp_path / "g.json")
+    assert files_under(tmp_path) == []
+
+
 def test_optimize_refuses_a_bad_warm_start_before_solving(capsys, tmp_path, bad_gait):
     out = tmp_path / "out" / "gait.json"
     with mock.patch("hzd_drake.optimize.solve") as solve:
