@@ -201,6 +201,10 @@ def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 
         # SPRAL's default (matching-based) scaling costs 4x the factorization itself here; the
         # variables are already scaled to order one (collocation module docstring).
         options.SetOption(sid, "spral_scaling", "none")
+        # Smaller supernodes and blocks: the KKT factorization (~90 MFLOP, 6e5 entries on 4
+        # intervals) took 290 ms with SPRAL's defaults (nemin 32, block 256), 150 ms with these.
+        options.SetOption(sid, "spral_nemin", 8)
+        options.SetOption(sid, "spral_cpu_block_size", 64)
     else:
         options.SetOption(sid, "Major iterations limit", max_iterations)
         options.SetOption(sid, "Major optimality tolerance", optimality_tolerance)

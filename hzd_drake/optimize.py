@@ -21,6 +21,11 @@ from hzd_drake.gait_optimization import SolveReport, guess_from_gait, solve
 
 COARSEST_INTERVALS = 2
 SHIPPED_INTERVALS = 8  # the mesh of the shipped gaits, and the command line's default
+COARSE_IPOPT_OPTIONS = {"limited_memory_max_history": 100}
+"""IPOPT on the stages before the last: a longer L-BFGS memory. Measured on subject 2 from the
+seed (docs/findings.md §3): 2 intervals 660 → 129 iterations, 4 intervals 370 → 70. On the
+8-interval stage it slows IPOPT instead (each iteration's low-rank solves grow with the mesh),
+so that stage keeps IPOPT's default of 6."""
 
 
 def mesh_sequence(intervals: int) -> list[int]:
@@ -38,18 +43,22 @@ class Stage:
 
 
 def optimize(subject, data, options: GaitOptions, solver: str = "ipopt", *, warm_start: Gait | None = None,
-             human_data_path=None, progress=print, **solve_options) -> tuple[Gait, list[Stage]]:
+             human_data_path=None, progress=print, solver_options: dict | None = None,
+             **solve_options) -> tuple[Gait, list[Stage]]:
     """The gait on ``options.intervals`` intervals from the seed through ``mesh_sequence``, or,
     with ``warm_start``, in one solve from that gait. The returned gait records the final solve,
-    with the solve time of all stages."""
+    with the solve time of all stages. ``solver_options`` go to every stage, over
+    ``COARSE_IPOPT_OPTIONS``."""
     meshes = [options.intervals] if warm_start is not None else mesh_sequence(options.intervals)
     gait, stages, start = warm_start, [], time.perf_counter()
     for intervals in meshes:
+        coarse = solver == "ipopt" and intervals < meshes[-1]
+        stage_options = (COARSE_IPOPT_OPTIONS if coarse else {}) | (solver_options or {})
         program = GaitProgram(subject, data, dataclasses.replace(options, intervals=intervals))
         guess = None if gait is None else guess_from_gait(program, gait)
         progress(f"{subject.name}: {intervals} intervals per domain, {program.prog.num_vars()} variables; "
                  f"solving with {solver} from {'the human-data seed' if gait is None else 'the previous gait'} ...")
-        report = solve(program, solver, initial_guess=guess, **solve_options)
+        report = solve(program, solver, initial_guess=guess, solver_options=stage_options, **solve_options)
         stages.append(Stage(intervals, report))
         progress(f"  {report.status} in {report.solve_time_s:.1f} s, {report.iterations} iterations, "
                  f"violation {report.max_constraint_violation:.1e}")

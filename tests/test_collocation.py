@@ -181,3 +181,32 @@ class MeshRefinementGuessTest(unittest.TestCase):
         worst = max(np.abs(b.evaluator().Eval(prog.GetBindingVariableValues(b, x))).max()
                     for b in prog.GetAllConstraints() if b.evaluator().get_description().startswith("dynamics_"))
         self.assertLess(worst, 10.0)
+
+
+class MeshContinuationOptionsTest(unittest.TestCase):
+    """``optimize`` gives IPOPT's coarse stages the longer L-BFGS memory, not the last one, and
+    the user's solver options override it on every stage."""
+
+    def stage_options(self, solver, **kwargs):
+        from unittest import mock
+
+        from hzd_drake import optimize as opt
+
+        report = mock.Mock(success=True, status="ok", solve_time_s=0.0, iterations=1, max_constraint_violation=0.0)
+        with mock.patch.object(opt, "solve", return_value=report) as solve, \
+                mock.patch.object(opt, "GaitProgram"), mock.patch.object(opt, "guess_from_gait"), \
+                mock.patch.object(opt.Gait, "from_solution"):
+            stages = opt.optimize(REFERENCE_SUBJECTS[1], None, GaitOptions(intervals=8), solver,
+                                  progress=lambda line: None, **kwargs)[1]
+        self.assertEqual([st.intervals for st in stages], [2, 4, 8])
+        return [call.kwargs["solver_options"] for call in solve.call_args_list]
+
+    def test_coarse_ipopt_stages_get_the_longer_memory(self):
+        from hzd_drake.optimize import COARSE_IPOPT_OPTIONS
+
+        self.assertEqual(self.stage_options("ipopt"), [COARSE_IPOPT_OPTIONS, COARSE_IPOPT_OPTIONS, {}])
+        self.assertEqual(self.stage_options("snopt"), [{}, {}, {}])
+
+    def test_user_options_override_on_every_stage(self):
+        options = self.stage_options("ipopt", solver_options={"limited_memory_max_history": 12, "tol": 1e-4})
+        self.assertEqual(options, [{"limited_memory_max_history": 12, "tol": 1e-4}] * 3)
