@@ -327,6 +327,7 @@ def cmd_bench(args) -> None:
                                         solver, progress=lambda line: None)
                 run = result["trajopt"].setdefault(subject.name, {})[solver] = {
                     "solve_time_s": gait.solve_time_s, "success": stages[-1].report.success,
+                    "status": stages[-1].report.status,
                     "iterations": _total_iterations(stages),
                     "stages": [{"intervals": st.intervals, "solve_time_s": st.report.solve_time_s,
                                 "iterations": st.report.iterations} for st in stages],

@@ -238,6 +238,7 @@ def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 
 SNOPT_INFO = {1: "optimality conditions satisfied", 3: "requested accuracy could not be achieved",
               13: "nonlinear infeasibilities minimized", 31: "iteration limit reached",
               32: "major iteration limit reached", 41: "current point cannot be improved",
+              44: "ill-conditioned null-space basis",
               83: "not enough integer storage", 84: "not enough real storage"}
 """The SNOPT 7 exit codes seen on this problem (SNOPT user's guide, §8.6)."""
 

@@ -125,6 +125,43 @@ class Playback(Fixture):
             np.testing.assert_allclose(torque, np.clip(expected, -device.u_max, device.u_max), atol=1e-9)
 
 
+    def test_on_its_own_phase_it_plays_the_sensed_domain_from_its_entry(self):
+        from pydrake.systems.framework import DiagramBuilder
+
+        from hzd_drake import ports
+        from hzd_drake.controllers.impedance_human import domain_clock
+
+        for i, name in enumerate(ports.DOMAIN_NAMES):
+            start, duration = self.gait.domains[name].start, self.gait.duration[name]
+            self.assertEqual(domain_clock(self.gait, i, 0.0), start)
+            self.assertAlmostEqual(domain_clock(self.gait, i, 0.4 * duration), start + 0.4 * duration, places=12)
+            late = domain_clock(self.gait, i, 3.0 * duration)  # the next domain not yet sensed: held
+            self.assertEqual(self.gait.domain_at(late), name)
+            self.assertAlmostEqual(late, start + duration, places=5)
+        self.assertTrue(np.isnan(domain_clock(self.gait, -1, 0.1)))
+
+        builder = DiagramBuilder()
+        device = builder.AddSystem(GaitPlayback(self.model, self.gait, clock="domain"))
+        diagram = builder.Build()
+        root = diagram.CreateDefaultContext()
+        context = device.GetMyContextFromRoot(root)
+        lts = ports.DOMAIN_NAMES.index("lts")
+        entry, since = 2.0, 0.05
+        root.SetTime(entry + since)
+        x, u, _ = self.on_gait(self.gait.domains["lts"].start + since)
+        device.GetInputPort("state").FixValue(context, x)
+        device.GetInputPort("true_domain").FixValue(context, [lts])
+        device.GetInputPort("true_domain_time").FixValue(context, [entry])
+        torque = device.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
+        columns = [self.gait.actuators.index(a) for a in PROSTHESIS_ACTUATORS]
+        np.testing.assert_allclose(torque, np.clip(u[columns], -device.u_max, device.u_max), atol=1e-6)
+        device.GetInputPort("true_domain").FixValue(context, [-1])  # no domain known: no torque
+        np.testing.assert_array_equal(device.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector(),
+                                      np.zeros(2))
+        with self.assertRaises(ValueError):
+            GaitPlayback(self.model, self.gait, clock="wall")
+
+
 class IdealWalker(Fixture):
     def test_walks_three_cycles_of_the_shipped_gait_on_the_contact_station(self):
         diagram, station = ideal_walker(SUBJECT, self.gait)

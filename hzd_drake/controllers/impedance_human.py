@@ -36,6 +36,7 @@ from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem
 from hzd_drake import ports
 from hzd_drake.controllers.human import HumanStatus, declare_state_outputs
 from hzd_drake.controllers.safety import clamp
+from hzd_drake.domain_tracker import TRUE_DOMAIN
 from hzd_drake.model import HUMAN_ACTUATORS, PROSTHESIS_ACTUATORS, Model
 from hzd_drake.station import make_station
 
@@ -157,45 +158,78 @@ class ImpedanceHuman(LeafSystem):
         return EventStatus.Succeeded()
 
 
+def domain_clock(gait, domain: int, since_entry: float) -> float:
+    """The device's own phase (paper §IV): the gait time of ``domain`` (an index in
+    ``ports.DOMAIN_NAMES``) ``since_entry`` seconds after its sensed entry, held just short of
+    the domain's end until the next domain is sensed; NaN while no domain is known (< 0)."""
+    if domain < 0:
+        return float("nan")
+    name = ports.DOMAIN_NAMES[domain]
+    return gait.domains[name].start + min(max(since_entry, 0.0), (1.0 - 1e-6) * gait.duration[name])
+
+
 class GaitPlayback(LeafSystem):
     """The ideal prosthesis (module docstring): u = u_d(τ) − k_p (θ − θ_d(τ)) − k_d (θ̇ − θ̇_d(τ))
-    on the prosthesis knee and ankle, τ the human's ``gait_time``, at ``rate_hz``, saturated at
-    the prosthesis's effort limits.
+    on the prosthesis knee and ankle at ``rate_hz``, saturated at the prosthesis's effort limits
+    (zero torque while τ is unknown). ``clock`` picks τ: ``"human"``, the wearer's ``gait_time``
+    (input port); ``"domain"``, the device's own phase from the station's contact domain,
+    ``domain_clock`` on the inputs ``true_domain`` and ``true_domain_time`` (its entry time).
 
-    Inputs: ``state``, ``gait_time``. Output: ``prosthesis_torque`` (2)."""
+    Inputs: ``state`` and the clock's. Output: ``prosthesis_torque`` (2)."""
 
-    def __init__(self, model: Model, gait, k_p: float = 600.0, k_d: float = 20.0, rate_hz: float = 1000.0):
+    CLOCKS = ("human", "domain")
+
+    def __init__(self, model: Model, gait, k_p: float = 600.0, k_d: float = 20.0, rate_hz: float = 1000.0,
+                 clock: str = "human"):
         super().__init__()
+        if clock not in self.CLOCKS:
+            raise ValueError(f"clock must be one of {self.CLOCKS}, got {clock!r}")
+        self.gait, self.clock = gait, clock
         self.reference = GaitReference(model, gait)
         self.tracking = JointTracking(model, gait, PROSTHESIS_ACTUATORS)
         self.u_max = self.tracking.u_max
         self.k_p, self.k_d, self.nq = k_p, k_d, model.num_positions
-        self._inputs = (self.DeclareVectorInputPort(ports.STATE, 2 * self.nq), self.DeclareVectorInputPort(GAIT_TIME, 1))
+        clock_ports = (GAIT_TIME,) if clock == "human" else (TRUE_DOMAIN, f"{TRUE_DOMAIN}_time")
+        self._state_input = self.DeclareVectorInputPort(ports.STATE, 2 * self.nq)
+        self._clock_inputs = [self.DeclareVectorInputPort(name, 1) for name in clock_ports]
         self._state = self.DeclareDiscreteState(ports.PROSTHESIS_TORQUE_SIZE)
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / rate_hz, 0.0, self._update)
         self.DeclareStateOutputPort(ports.PROSTHESIS_TORQUE, self._state)
 
+    def _tau(self, context) -> float:
+        values = [float(port.Eval(context)[0]) for port in self._clock_inputs]
+        if self.clock == "human":
+            return values[0]
+        domain, entry = values
+        return domain_clock(self.gait, int(domain), context.get_time() - entry)
+
     def _update(self, context, discrete_state):
-        x, (tau,) = (port.Eval(context) for port in self._inputs)
-        q_d, v_d, u_d, _, _ = self.reference.at(float(tau))
-        u = self.tracking.torque(x[:self.nq], x[self.nq:], q_d, v_d, u_d, self.k_p, self.k_d)
+        x, tau = self._state_input.Eval(context), self._tau(context)
+        u = np.full(ports.PROSTHESIS_TORQUE_SIZE, np.nan)
+        if np.isfinite(tau):
+            q_d, v_d, u_d, _, _ = self.reference.at(tau)
+            u = self.tracking.torque(x[:self.nq], x[self.nq:], q_d, v_d, u_d, self.k_p, self.k_d)
         discrete_state.get_mutable_vector(self._state).SetFromVector(
             clamp(u, self.u_max) if np.all(np.isfinite(u)) else np.zeros(ports.PROSTHESIS_TORQUE_SIZE))
         return EventStatus.Succeeded()
 
 
-def ideal_walker(subject, gait, config: ImpedanceHumanConfig | None = None):
-    """Station + impedance human + ``GaitPlayback`` prosthesis, as (diagram, station): the
-    walker with a perfect device. Its ``state`` output is exported."""
+def ideal_walker(subject, gait, config: ImpedanceHumanConfig | None = None, *, clock: str = "human",
+                 k_p: float = 600.0, k_d: float = 20.0, rate_hz: float = 1000.0):
+    """Station + impedance human + ``GaitPlayback`` prosthesis (``clock``, gains and rate its),
+    as (diagram, station): the walker with a perfect device. Its ``state`` and the human's
+    ``gait_time`` are exported."""
     builder = DiagramBuilder()
     station = make_station(subject)
     s = builder.AddNamedSystem("station", station.diagram)
     model = Model(subject)
     human = builder.AddNamedSystem("human", ImpedanceHuman(model, gait, config))
-    device = builder.AddNamedSystem("prosthesis", GaitPlayback(model, gait))
+    device = builder.AddNamedSystem("prosthesis", GaitPlayback(model, gait, k_p, k_d, rate_hz, clock))
     for system in (human, device):
         builder.Connect(s.GetOutputPort(ports.STATE), system.GetInputPort(ports.STATE))
-    builder.Connect(human.GetOutputPort(GAIT_TIME), device.GetInputPort(GAIT_TIME))
+    clock_sources = {GAIT_TIME: human} if clock == "human" else {TRUE_DOMAIN: s, f"{TRUE_DOMAIN}_time": s}
+    for name, source in clock_sources.items():
+        builder.Connect(source.GetOutputPort(name), device.GetInputPort(name))
     builder.Connect(human.GetOutputPort(ports.HUMAN_TORQUE), s.GetInputPort(ports.HUMAN_TORQUE))
     builder.Connect(device.GetOutputPort(ports.PROSTHESIS_TORQUE), s.GetInputPort(ports.PROSTHESIS_TORQUE))
     builder.ExportOutput(s.GetOutputPort(ports.STATE), ports.STATE)
