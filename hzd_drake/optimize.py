@@ -22,10 +22,15 @@ from hzd_drake.gait_optimization import SolveReport, guess_from_gait, solve
 COARSEST_INTERVALS = 2
 SHIPPED_INTERVALS = 8  # the mesh of the shipped gaits, and the command line's default
 COARSE_IPOPT_OPTIONS = {"limited_memory_max_history": 100}
-"""IPOPT on the stages before the last: a longer L-BFGS memory. Measured on subject 2 from the
-seed (docs/findings.md §3): 2 intervals 660 → 129 iterations, 4 intervals 370 → 70. On the
-8-interval stage it slows IPOPT instead (each iteration's low-rank solves grow with the mesh),
-so that stage keeps IPOPT's default of 6."""
+"""IPOPT on the stages before the last: a longer L-BFGS memory. Measured from the seed
+(docs/findings.md §3): subject 1, 2 intervals 496 → 120 iterations, 4 intervals 479 → 107. On
+the 8-interval stage it slows IPOPT instead (each iteration's low-rank solves grow with the
+mesh), so that stage keeps IPOPT's default of 6."""
+LAST_IPOPT_OPTIONS = {"mu_strategy": "monotone"}
+"""IPOPT on the last stage (and a warm-started solve): Fiacco–McCormick μ. Drake's adaptive μ
+rose and fell again for hundreds of iterations there: subject 1's 8 intervals took 1416
+iterations (930 s) adaptive, 552 (351 s) monotone, from the same 4-interval gait, to a gait as
+close to the human data (findings §3)."""
 
 
 def mesh_sequence(intervals: int) -> list[int]:
@@ -48,12 +53,12 @@ def optimize(subject, data, options: GaitOptions, solver: str = "ipopt", *, warm
     """The gait on ``options.intervals`` intervals from the seed through ``mesh_sequence``, or,
     with ``warm_start``, in one solve from that gait. The returned gait records the final solve,
     with the solve time of all stages. ``solver_options`` go to every stage, over
-    ``COARSE_IPOPT_OPTIONS``."""
+    ``COARSE_IPOPT_OPTIONS`` and ``LAST_IPOPT_OPTIONS``."""
     meshes = [options.intervals] if warm_start is not None else mesh_sequence(options.intervals)
     gait, stages, start = warm_start, [], time.perf_counter()
     for intervals in meshes:
-        coarse = solver == "ipopt" and intervals < meshes[-1]
-        stage_options = (COARSE_IPOPT_OPTIONS if coarse else {}) | (solver_options or {})
+        defaults = {} if solver != "ipopt" else COARSE_IPOPT_OPTIONS if intervals < meshes[-1] else LAST_IPOPT_OPTIONS
+        stage_options = defaults | (solver_options or {})
         program = GaitProgram(subject, data, dataclasses.replace(options, intervals=intervals))
         guess = None if gait is None else guess_from_gait(program, gait)
         progress(f"{subject.name}: {intervals} intervals per domain, {program.prog.num_vars()} variables; "

@@ -184,8 +184,8 @@ class MeshRefinementGuessTest(unittest.TestCase):
 
 
 class MeshContinuationOptionsTest(unittest.TestCase):
-    """``optimize`` gives IPOPT's coarse stages the longer L-BFGS memory, not the last one, and
-    the user's solver options override it on every stage."""
+    """``optimize`` gives IPOPT's coarse stages the longer L-BFGS memory and the last one the
+    monotone μ, and the user's solver options override both on every stage."""
 
     def stage_options(self, solver, **kwargs):
         from unittest import mock
@@ -201,12 +201,13 @@ class MeshContinuationOptionsTest(unittest.TestCase):
         self.assertEqual([st.intervals for st in stages], [2, 4, 8])
         return [call.kwargs["solver_options"] for call in solve.call_args_list]
 
-    def test_coarse_ipopt_stages_get_the_longer_memory(self):
-        from hzd_drake.optimize import COARSE_IPOPT_OPTIONS
+    def test_coarse_ipopt_stages_get_the_longer_memory_the_last_the_monotone_barrier(self):
+        from hzd_drake.optimize import COARSE_IPOPT_OPTIONS, LAST_IPOPT_OPTIONS
 
-        self.assertEqual(self.stage_options("ipopt"), [COARSE_IPOPT_OPTIONS, COARSE_IPOPT_OPTIONS, {}])
+        self.assertEqual(self.stage_options("ipopt"), [COARSE_IPOPT_OPTIONS, COARSE_IPOPT_OPTIONS, LAST_IPOPT_OPTIONS])
         self.assertEqual(self.stage_options("snopt"), [{}, {}, {}])
 
     def test_user_options_override_on_every_stage(self):
-        options = self.stage_options("ipopt", solver_options={"limited_memory_max_history": 12, "tol": 1e-4})
-        self.assertEqual(options, [{"limited_memory_max_history": 12, "tol": 1e-4}] * 3)
+        options = self.stage_options("ipopt", solver_options={"limited_memory_max_history": 12, "mu_strategy": "adaptive"})
+        self.assertEqual(options[0], {"limited_memory_max_history": 12, "mu_strategy": "adaptive"})
+        self.assertEqual(options, [options[0]] * 3)
