@@ -215,12 +215,11 @@ def _joint_force(model: Model, forces: list, joint_name: str) -> SpatialForce:
     return forces[int(model.plant.GetJointByName(joint_name).index())]
 
 
-def encoder_truth(model: Model, context) -> np.ndarray:
-    """[θ_pk, θ_pa, θ̇_pk, θ̇_pa]."""
+def encoder_rows(model: Model) -> np.ndarray:
+    """Rows of the plant state x = (q, v) that hold [θ_pk, θ_pa, θ̇_pk, θ̇_pa]."""
     plant = model.plant
     joints = [plant.GetJointByName(n) for n in ("prosthesis_knee", "prosthesis_ankle")]
-    q, v = plant.GetPositions(context), plant.GetVelocities(context)
-    return np.array([q[j.position_start()] for j in joints] + [v[j.velocity_start()] for j in joints])
+    return np.array([j.position_start() for j in joints] + [plant.num_positions() + j.velocity_start() for j in joints])
 
 
 def imu_truth(model: Model, context) -> np.ndarray:
@@ -259,8 +258,9 @@ def insole_truth(model: Model, context, forces: list) -> np.ndarray:
     on_sole = _joint_force(model, forces, INSOLE_JOINT)
     X_PJc = joint.frame_on_child().CalcPose(context, joint.frame_on_parent())
     f_P = -X_PJc.rotation().multiply(on_sole.translational())  # on the foot, in P
-    m_P = -X_PJc.rotation().multiply(on_sole.rotational()) + np.cross(X_PJc.translation(), f_P)
-    return np.array([f_P[2], -m_P[1]])
+    p = X_PJc.translation()  # only the pitch (y) row of M_P: np.cross cost 0.1 ms a scan
+    m_Py = -X_PJc.rotation().multiply(on_sole.rotational())[1] + p[2] * f_P[0] - p[0] * f_P[2]
+    return np.array([f_P[2], -m_Py])
 
 
 # -- sensor systems -----------------------------------------------------------------------------
@@ -325,10 +325,11 @@ class Encoders(_SampledSensor):
 
     def __init__(self, model: Model, config: EncoderConfig):
         self.resolution = 2 * np.pi / config.counts_per_rev
+        self._rows = encoder_rows(model)
         super().__init__(model, ports.ENCODERS, ports.ENCODERS_SIZE, config.period_s, 4, reactions=False)
 
     def truth(self, context):
-        return encoder_truth(self.model, self._plant_context(context))
+        return self._state_port.Eval(context)[self._rows]
 
     def _quantized(self, context) -> np.ndarray:
         return np.round(self.truth(context)[:2] / self.resolution) * self.resolution
