@@ -1,7 +1,8 @@
 """The walker with an ideal prosthesis (``impedance_human.ideal_walker``): the gait's own torque
-plus PD toward the gait, on the wearer's clock or on the device's own phase (the sensed contact
-domain and the time since its entry, as the paper's controllers have it). Prints when the walker
-fell, if it did, and the cycles the wearer's clock completed (docs/findings.md §6).
+plus PD toward the gait, on the wearer's clock or on the device's own phase (the station's
+contact domain and the time since its entry, the paper's time-based phase in every domain).
+Prints when the walker fell, if it did, and the cycles the wearer's clock completed
+(docs/findings.md §6).
 
     python systems/ideal_device.py [--subject 1] [--clock human|domain] [--kp 300] [--kd 20]
                                    [--rate 111] [--duration 12]

@@ -159,9 +159,11 @@ class ImpedanceHuman(LeafSystem):
 
 
 def domain_clock(gait, domain: int, since_entry: float) -> float:
-    """The device's own phase (paper §IV): the gait time of ``domain`` (an index in
-    ``ports.DOMAIN_NAMES``) ``since_entry`` seconds after its sensed entry, held just short of
-    the domain's end until the next domain is sensed; NaN while no domain is known (< 0)."""
+    """A device's own phase from its sensed domain: the gait time of ``domain`` (an index in
+    ``ports.DOMAIN_NAMES``) ``since_entry`` seconds after the domain's entry, held just short of
+    its end until the next domain is sensed; NaN while no domain is known (< 0). This is the
+    time-based τ of ``phase.py`` (the paper's in lts and lhl, ours also in rhs and lhs), here in
+    every domain: the ideal device needs no state-based phase."""
     if domain < 0:
         return float("nan")
     name = ports.DOMAIN_NAMES[domain]
