@@ -319,6 +319,21 @@ def cmd_bench(args) -> None:
     from hzd_drake.subject import REFERENCE_SUBJECTS
 
     result = {"trajopt": {}, "controller_tick_ms": {}, "realtime_factor": {}}
+    # The closed loop first: run after the four solves, in the same process, it measured ~30 %
+    # slower (realtime 0.93-1.02 against 1.34-1.46 in a fresh one; session 7).
+    print("controller ticks ...", flush=True)
+    ticks = tick_benchmark()
+    result["controller_tick_ms"] = {
+        "median": float(np.median([d["median"] for d in ticks.values()])),
+        "p99": float(np.max([d["p99"] for d in ticks.values()])),
+        "rebuilt_median": float(np.median([d["rebuilt_median"] for d in ticks.values()])),
+        "per_domain": ticks,
+    }
+    subject, gait = REFERENCE_SUBJECTS[1], load_shipped_gait(1)
+    for mode in ("sensor", "no-sensor", "pd"):
+        print(f"closed loop, {mode} ...", flush=True)
+        run = simulate(build_closed_loop(subject, gait, mode), args.duration)
+        result["realtime_factor"][mode] = run.realtime_factor
     if not args.skip_trajopt:
         for number, subject in REFERENCE_SUBJECTS.items():
             for solver in ("ipopt", "snopt"):
@@ -333,19 +348,6 @@ def cmd_bench(args) -> None:
                                 "iterations": st.report.iterations} for st in stages],
                     "max_constraint_violation": gait.max_constraint_violation}
                 print(f"  {json.dumps(run)}", flush=True)  # each solve as it ends: they take minutes
-    print("controller ticks ...", flush=True)
-    ticks = tick_benchmark()
-    result["controller_tick_ms"] = {
-        "median": float(np.median([d["median"] for d in ticks.values()])),
-        "p99": float(np.max([d["p99"] for d in ticks.values()])),
-        "rebuilt_median": float(np.median([d["rebuilt_median"] for d in ticks.values()])),
-        "per_domain": ticks,
-    }
-    subject, gait = REFERENCE_SUBJECTS[1], load_shipped_gait(1)
-    for mode in ("sensor", "no-sensor", "pd"):
-        print(f"closed loop, {mode} ...", flush=True)
-        run = simulate(build_closed_loop(subject, gait, mode), args.duration)
-        result["realtime_factor"][mode] = run.realtime_factor
     lines = [f"{name}: {json.dumps(value)}" for name, value in result.items() if name != "controller_tick_ms"]
     lines.append("controller tick (ms): median {median:.3f}, p99 {p99:.3f}, rebuilt median {rebuilt_median:.3f}"
                  .format(**result["controller_tick_ms"]))
