@@ -3,15 +3,16 @@ discrete-time Systems that decide which domain the walker is in.
 
 Both trackers share one core: each tick they *propose* a domain — when the current domain's
 guard holds or what they observe contradicts the current domain, the next domain in cycle
-order that fits the observation (normally the successor) — and switch only after the proposal persisted for
-``debounce_s`` and the current domain lasted ``min_dwell_s`` (plus hysteresis on every force
-threshold), so a chattering contact does not make them chatter. The proposal looks at most
-``MAX_AHEAD`` = 2 domains ahead: a flat-foot strike skips one domain, nothing in walking skips
-more, and a contact set that matches only a domain further on is a bounce, not a step. (On the
-compliant station a struck heel bounces for a few ms: searching the whole cycle turned that
-into a jump four domains ahead, one behind in effect, and the prosthesis's phase with it.) A
-switch to anything but the successor is counted on the ``anomalies`` port (a skipped or out-of-order domain is reported,
-not hidden). Phase bookkeeping: the time the current domain was entered.
+order that fits the observation (normally the successor) — and switch only after the proposal
+persisted for ``debounce_s`` and the current domain lasted ``min_dwell_s`` (plus hysteresis on
+every force threshold), so a chattering contact does not make them chatter. The proposal looks
+at most ``MAX_AHEAD`` = 2 domains ahead: a flat-foot strike skips one domain, nothing in
+walking skips more, and a contact set that matches only a domain further on is a bounce, not a
+step. (On the compliant station a struck heel bounces for a few ms: searching the whole cycle
+turned that into a jump four domains ahead, one behind in effect, and the prosthesis's phase
+with it.) A switch to anything but the successor is counted on the ``anomalies`` port (a
+skipped or out-of-order domain is reported, not hidden). Phase bookkeeping: the time the
+current domain was entered.
 
 * ``TrueDomainTracker``: from the plant's per-point contact forces; the guards are the hybrid
   system's own (a ``height`` guard: the point's normal force rises above ``on_n``; a

@@ -15,8 +15,7 @@ import sys
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from hzd_drake.closed_loop import gait_state
-from hzd_drake.contact_plant import FALL_HEIGHT_FRACTION
+from hzd_drake.closed_loop import FallCriteria, gait_state
 from hzd_drake.controllers.impedance_human import GAIT_TIME, GaitPlayback, ideal_walker
 from hzd_drake.gait import load_shipped_gait
 from hzd_drake.model import Model
@@ -34,12 +33,12 @@ def walk(subject_number: int, clock: str, k_p: float, k_d: float, rate_hz: float
     q, v = gait_state(model, gait)
     station.set_state(context, q, v)
     simulator.Initialize()
-    z, pitch = model.index("q_z"), model.index("q_pitch")
+    z, pitch, fall = model.index("q_z"), model.index("q_pitch"), FallCriteria()
     fell_at = None
     for t in np.arange(CHECK_EVERY_S, duration + 1e-9, CHECK_EVERY_S):
         simulator.AdvanceTo(t)
         x = diagram.GetOutputPort("state").Eval(context)
-        if x[z] < FALL_HEIGHT_FRACTION * q[z] or abs(x[pitch]) > 0.8:
+        if x[z] < fall.hip_height_fraction * q[z] or abs(x[pitch]) > fall.max_abs_torso_pitch:
             fell_at = round(float(t), 3)
             break
     cycles = float(diagram.GetOutputPort(GAIT_TIME).Eval(context)[0]) / gait.period

@@ -124,7 +124,6 @@ class Playback(Fixture):
             expected = u[columns] - np.array([device.k_p * offset, 0.0])
             np.testing.assert_allclose(torque, np.clip(expected, -device.u_max, device.u_max), atol=1e-9)
 
-
     def test_on_its_own_phase_it_plays_the_sensed_domain_from_its_entry(self):
         from pydrake.systems.framework import DiagramBuilder
 

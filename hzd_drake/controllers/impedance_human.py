@@ -179,7 +179,8 @@ class GaitPlayback(LeafSystem):
 
     Inputs: ``state`` and the clock's. Output: ``prosthesis_torque`` (2)."""
 
-    CLOCKS = ("human", "domain")
+    CLOCK_PORTS = {"human": (GAIT_TIME,), "domain": (TRUE_DOMAIN, f"{TRUE_DOMAIN}_time")}
+    CLOCKS = tuple(CLOCK_PORTS)
 
     def __init__(self, model: Model, gait, k_p: float = 600.0, k_d: float = 20.0, rate_hz: float = 1000.0,
                  clock: str = "human"):
@@ -191,9 +192,8 @@ class GaitPlayback(LeafSystem):
         self.tracking = JointTracking(model, gait, PROSTHESIS_ACTUATORS)
         self.u_max = self.tracking.u_max
         self.k_p, self.k_d, self.nq = k_p, k_d, model.num_positions
-        clock_ports = (GAIT_TIME,) if clock == "human" else (TRUE_DOMAIN, f"{TRUE_DOMAIN}_time")
         self._state_input = self.DeclareVectorInputPort(ports.STATE, 2 * self.nq)
-        self._clock_inputs = [self.DeclareVectorInputPort(name, 1) for name in clock_ports]
+        self._clock_inputs = [self.DeclareVectorInputPort(name, 1) for name in self.CLOCK_PORTS[clock]]
         self._state = self.DeclareDiscreteState(ports.PROSTHESIS_TORQUE_SIZE)
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / rate_hz, 0.0, self._update)
         self.DeclareStateOutputPort(ports.PROSTHESIS_TORQUE, self._state)
@@ -207,7 +207,7 @@ class GaitPlayback(LeafSystem):
 
     def _update(self, context, discrete_state):
         x, tau = self._state_input.Eval(context), self._tau(context)
-        u = np.full(ports.PROSTHESIS_TORQUE_SIZE, np.nan)
+        u = np.zeros(ports.PROSTHESIS_TORQUE_SIZE)
         if np.isfinite(tau):
             q_d, v_d, u_d, _, _ = self.reference.at(tau)
             u = self.tracking.torque(x[:self.nq], x[self.nq:], q_d, v_d, u_d, self.k_p, self.k_d)
@@ -229,9 +229,8 @@ def ideal_walker(subject, gait, config: ImpedanceHumanConfig | None = None, *, c
     device = builder.AddNamedSystem("prosthesis", GaitPlayback(model, gait, k_p, k_d, rate_hz, clock))
     for system in (human, device):
         builder.Connect(s.GetOutputPort(ports.STATE), system.GetInputPort(ports.STATE))
-    clock_sources = {GAIT_TIME: human} if clock == "human" else {TRUE_DOMAIN: s, f"{TRUE_DOMAIN}_time": s}
-    for name, source in clock_sources.items():
-        builder.Connect(source.GetOutputPort(name), device.GetInputPort(name))
+    for name in GaitPlayback.CLOCK_PORTS[clock]:  # the wearer's clock, or the station's domain
+        builder.Connect((human if name == GAIT_TIME else s).GetOutputPort(name), device.GetInputPort(name))
     builder.Connect(human.GetOutputPort(ports.HUMAN_TORQUE), s.GetInputPort(ports.HUMAN_TORQUE))
     builder.Connect(device.GetOutputPort(ports.PROSTHESIS_TORQUE), s.GetInputPort(ports.PROSTHESIS_TORQUE))
     builder.ExportOutput(s.GetOutputPort(ports.STATE), ports.STATE)
