@@ -254,7 +254,7 @@ def cmd_simulate(args) -> None:
 
         meshcat = Meshcat()
     loop = build_closed_loop(subject, gait, args.controller, meshcat=meshcat, hardware_stub=args.hardware_stub,
-                             faults=args.fault, true_domain=args.true_domain)
+                             faults=args.fault, true_domain=args.true_domain, wearer_clock=args.wearer_clock)
     duration = args.steps * gait.period
     print(f"{subject.name}: {args.controller} controller, {args.steps} steps ({duration:.2f} s)"
           + (" through the LCM hardware stub" if args.hardware_stub else "")
@@ -414,8 +414,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=_positive_int, default=8, help="step cycles to walk")
     p.add_argument("--gait", help="gait file (default: the shipped gait of --subject)")
     p.add_argument("--hardware-stub", action="store_true", help="run the controller over LCM")
-    p.add_argument("--true-domain", action="store_true",
-                   help="diagnostic: give the prosthesis the station's contact-force domain, not its insole tracker's")
+    phase = p.add_mutually_exclusive_group()
+    phase.add_argument("--true-domain", action="store_true",
+                       help="diagnostic: give the prosthesis the station's contact-force domain, not its insole tracker's")
+    phase.add_argument("--wearer-clock", action="store_true",
+                       help="diagnostic: give the prosthesis the gait's domain on the wearer's clock (an oracle)")
     p.add_argument("--meshcat-html", help="write a Meshcat animation of the walk to this HTML file")
     p.add_argument("--fault", action="append", type=_fault, default=[], metavar="NAME[=VALUE]",
                    help="inject a fault (repeatable; hzd_drake.faults.FAULTS, e.g. sensor_latency=0.02)")

@@ -38,11 +38,11 @@ from hzd_drake.bezier import Bezier
 from hzd_drake.contact_plant import FALL_HEIGHT_FRACTION
 from hzd_drake.controllers.gait import Gait, controller_outputs
 from hzd_drake.controllers.human import HumanController, HumanControllerConfig, HumanStatus
-from hzd_drake.controllers.impedance_human import ImpedanceHuman, ImpedanceHumanConfig
-from hzd_drake.controllers.prosthesis_controller import ProsthesisController
+from hzd_drake.controllers.impedance_human import GAIT_TIME, ImpedanceHuman, ImpedanceHumanConfig, WearerDomain
+from hzd_drake.controllers.prosthesis_controller import PHASE_DOMAIN, PHASE_ENTRY, ProsthesisController
 from hzd_drake.controllers.safety import Status
 from hzd_drake.domain_dynamics import constrained_velocity, constraint_jacobian, constraint_rows
-from hzd_drake.domain_tracker import DOMAIN_TIME, TRUE_DOMAIN
+from hzd_drake.domain_tracker import TRUE_DOMAIN
 from hzd_drake.faults import Wiring, insert_faults
 from hzd_drake.hardware import make_device_emulator, make_hardware_station
 from hzd_drake.hybrid import six_domain_walk
@@ -135,14 +135,16 @@ LOGGED = {
     "human_torque": ("human", ports.HUMAN_TORQUE),
     "prosthesis_torque": ("prosthesis", ports.PROSTHESIS_TORQUE),
     "true_domain": ("station", TRUE_DOMAIN),
-    "prosthesis_domain": ("prosthesis_io", ports.DOMAIN),
-    "prosthesis_domain_time": ("prosthesis_io", DOMAIN_TIME),
+    "prosthesis_domain": ("prosthesis", PHASE_DOMAIN),
+    "prosthesis_domain_time": ("prosthesis", PHASE_ENTRY),
     "contact_forces": ("station", "contact_forces"),
     "load_cell": ("prosthesis_io", ports.LOAD_CELL),
     "qp_status": ("prosthesis", "qp_status"),
     "human_status": ("human", "human_status"),
 }
-"""Log name → (system, output port)."""
+"""Log name → (system, output port). ``prosthesis_domain`` and its entry time are the phase the
+controller's ticks ran on — whatever fed it (the insole tracker, ``true_domain``,
+``wearer_clock``, a latency fault)."""
 
 
 @dataclass
@@ -165,7 +167,7 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
                       human_config: HumanControllerConfig | ImpedanceHumanConfig | None = None, station_config=None,
                       prosthesis_config=None, meshcat=None, limp_human: bool = False,
                       hardware_stub: bool = False, faults=(), human: str | None = None,
-                      true_domain: bool = False) -> ClosedLoop:
+                      true_domain: bool = False, wearer_clock: bool = False) -> ClosedLoop:
     """Station + prosthesis controller (``controller`` mode) + human controller (module docstring).
     ``limp_human`` feeds zero human torque to the plant (the controller still runs and is logged):
     a walker that must fall, for checking the fall detector. ``hardware_stub`` puts the AMPRO3
@@ -176,7 +178,10 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
     trajectories: an optimized gait file) or "inverse-dynamics" (``controllers.human``, the default
     otherwise); ``human_config`` is that controller's config. ``true_domain`` (a diagnostic, not
     a device) feeds the prosthesis controller the station's contact-force domain instead of its
-    insole tracker's."""
+    insole tracker's; ``wearer_clock`` (a diagnostic too: an oracle no device has) feeds it the
+    gait's domain at the impedance human's gait clock, so that its phase is the wearer's."""
+    if true_domain and wearer_clock:
+        raise ValueError("true_domain and wearer_clock are two different phases for the prosthesis: pick one")
     builder = DiagramBuilder()
     station = make_station(subject, station_config, initial_domain="rhs", meshcat=meshcat)
     if hardware_stub:
@@ -195,6 +200,12 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
         prosthesis.GetOutputPort(ports.PROSTHESIS_TORQUE))
     if true_domain:
         wiring.sensors[ports.DOMAIN] = s.GetOutputPort(TRUE_DOMAIN)
+    if wearer_clock:
+        if not human.HasOutputPort(GAIT_TIME):
+            raise ValueError("wearer_clock needs a human with a gait clock (the impedance human)")
+        wearer = builder.AddNamedSystem("wearer_domain", WearerDomain(gait))
+        builder.Connect(human.GetOutputPort(GAIT_TIME), wearer.get_input_port())
+        wiring.sensors[ports.DOMAIN] = wearer.get_output_port()
     insert_faults(faults, wiring)
     for name, port in wiring.sensors.items():
         builder.Connect(port, prosthesis.GetInputPort(name))

@@ -18,7 +18,7 @@ from hzd_drake.closed_loop import (
 )
 from hzd_drake.controllers.gait import human_data_gait
 from hzd_drake.controllers.human import HumanController
-from hzd_drake.controllers.impedance_human import ImpedanceHuman
+from hzd_drake.controllers.impedance_human import GAIT_TIME, ImpedanceHuman
 from hzd_drake.domain_dynamics import constraint_jacobian
 from hzd_drake.domain_tracker import TRUE_DOMAIN
 from hzd_drake.gait import load_shipped_gait
@@ -106,6 +106,41 @@ class HumanChoice(unittest.TestCase):
             station = loop.diagram.GetSubsystemByName("station")
             self.assertTrue(loop.diagram.AreConnected(station.GetOutputPort(source),
                                                       loop.prosthesis.GetInputPort(ports.DOMAIN)), source)
+
+    def test_wearer_clock_feeds_the_prosthesis_the_gait_domain_on_the_human_clock(self):
+        shipped = load_shipped_gait(1)
+        loop = build_closed_loop(SUBJECT, shipped, "pd", wearer_clock=True)
+        wearer = loop.diagram.GetSubsystemByName("wearer_domain")
+        self.assertTrue(loop.diagram.AreConnected(loop.human.GetOutputPort(GAIT_TIME), wearer.get_input_port()))
+        self.assertTrue(loop.diagram.AreConnected(wearer.get_output_port(), loop.prosthesis.GetInputPort(ports.DOMAIN)))
+        # The domain at gait times across two cycles, mid-domain and just after each entry.
+        context = wearer.CreateDefaultContext()
+        for cycle in (0, 1):
+            for name, d in shipped.domains.items():
+                for offset in (1e-4, 0.5 * d.duration):
+                    wearer.get_input_port().FixValue(context, [cycle * shipped.period + d.start + offset])
+                    self.assertEqual(wearer.get_output_port().Eval(context)[0], ports.DOMAIN_NAMES.index(name))
+        with self.assertRaisesRegex(ValueError, "pick one"):
+            build_closed_loop(SUBJECT, shipped, "pd", wearer_clock=True, true_domain=True)
+        with self.assertRaisesRegex(ValueError, "gait clock"):
+            build_closed_loop(SUBJECT, GAIT, "pd", wearer_clock=True)
+
+    def test_logged_phase_is_the_one_the_controller_ran_on(self):
+        """With the station's true domain fed to the controller, the logged prosthesis domain is
+        the true domain at the controller's last tick, and its entry time the tick at which the
+        controller first saw it (the RMSE is evaluated on this phase)."""
+        loop = build_closed_loop(SUBJECT, load_shipped_gait(1), "sensor", true_domain=True)
+        logs = simulate(loop, 0.3).logs
+        t, true = logs["true_domain"][0], logs["true_domain"][1][0]
+        believed, entry = logs["prosthesis_domain"][1][0], logs["prosthesis_domain_time"][1][0]
+        period = loop.prosthesis.period
+        ticks = np.floor(t / period + 1e-9) * period  # the last tick at or before each sample
+        at_tick = true[np.searchsorted(t, ticks + 1e-9, side="right") - 1]  # held between its 1 ms updates
+        later = t > 0.0
+        np.testing.assert_array_equal(believed[later], at_tick[later])
+        self.assertGreater(np.unique(believed[later]).size, 1)  # it saw the domain change
+        for value in np.unique(entry[later]):
+            self.assertAlmostEqual(np.mod(value + 1e-6, period), 1e-6, places=5)  # an entry is a tick
 
     def test_the_impedance_human_refuses_a_gait_without_node_trajectories(self):
         with self.assertRaisesRegex(ValueError, "node trajectories"):

@@ -131,7 +131,11 @@ class RealRun(unittest.TestCase):
         x, model = logs["state"][1], loop.model
         checked = 0
         for k in range(0, t.size, 7):
-            domain = ports.DOMAIN_NAMES[int(logs["prosthesis_domain"][1][0, k])]
+            index = int(logs["prosthesis_domain"][1][0, k])
+            if index < 0:  # the controller's phase before its first tick
+                self.assertTrue(np.all(np.isnan(error[:, k])))
+                continue
+            domain = ports.DOMAIN_NAMES[index]
             out = controller_outputs(model, loop.prosthesis_gait, domain)
             q = x[:model.num_positions, k]
             tau = out.phase.tau(q, t[k] - logs["prosthesis_domain_time"][1][0, k])

@@ -170,6 +170,23 @@ def domain_clock(gait, domain: int, since_entry: float) -> float:
     return gait.domains[name].start + min(max(since_entry, 0.0), (1.0 - 1e-6) * gait.duration[name])
 
 
+class WearerDomain(LeafSystem):
+    """The gait's domain at the wearer's clock: input ``gait_time`` (the impedance human's τ, s),
+    output ``prosthesis_domain`` (its index in ``ports.DOMAIN_NAMES``). A diagnostic oracle for
+    the paper's controllers (``closed_loop.build_closed_loop(wearer_clock=True)``): their phase
+    then follows the wearer exactly, as ``GaitPlayback(clock="human")``'s does."""
+
+    def __init__(self, gait):
+        super().__init__()
+        self.gait = gait
+        self.DeclareVectorInputPort(GAIT_TIME, 1)
+        self.DeclareVectorOutputPort(ports.DOMAIN, 1, self._calc)
+
+    def _calc(self, context, output):
+        phase = float(self.get_input_port().Eval(context)[0]) % self.gait.period
+        output.SetFromVector([float(ports.DOMAIN_NAMES.index(self.gait.sample(phase)[3]))])
+
+
 class GaitPlayback(LeafSystem):
     """The ideal prosthesis (module docstring): u = u_d(τ) − k_p (θ − θ_d(τ)) − k_d (θ̇ − θ̇_d(τ))
     on the prosthesis knee and ankle at ``rate_hz``, saturated at the prosthesis's effort limits

@@ -135,6 +135,8 @@ class ProsthesisControl:
         return Status.OK, solution.u, value
 
 
+PHASE_DOMAIN, PHASE_ENTRY = "phase_domain", "phase_entry_time"
+
 # Discrete state layout.
 _TORQUE, _STATUS, _CLF, _FAULTS, _DOMAIN, _ENTRY = slice(0, 2), 2, 3, 4, 5, 6
 _STATE_SIZE = 7
@@ -145,7 +147,9 @@ class ProsthesisController(LeafSystem):
 
     Inputs (``ports``): prosthesis_encoders, thigh_imu, load_cell, insole, prosthesis_domain.
     Outputs: prosthesis_torque (2), qp_status (1, a ``safety.Status``), clf_value (1),
-    fault_count (1). ``period`` defaults to 1 / config.rate_hz.
+    fault_count (1), and the phase the last tick ran on: ``phase_domain`` (1, the domain index,
+    −1 before the first tick or while unknown) and ``phase_entry_time`` (1, s, when that domain
+    was entered: the time-based τ runs from it). ``period`` defaults to 1 / config.rate_hz.
     """
 
     def __init__(self, model, gait, mode: str = "sensor", config=None, period: float | None = None, **kw):
@@ -163,7 +167,8 @@ class ProsthesisController(LeafSystem):
         self._state = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         for name, size, rows in ((ports.PROSTHESIS_TORQUE, ports.PROSTHESIS_TORQUE_SIZE, _TORQUE),
-                                 ("qp_status", 1, _STATUS), ("clf_value", 1, _CLF), ("fault_count", 1, _FAULTS)):
+                                 ("qp_status", 1, _STATUS), ("clf_value", 1, _CLF), ("fault_count", 1, _FAULTS),
+                                 (PHASE_DOMAIN, 1, _DOMAIN), (PHASE_ENTRY, 1, _ENTRY)):
             self.DeclareVectorOutputPort(name, size, self._reader(rows), {self.xd_ticket()})
 
     def _reader(self, rows):
