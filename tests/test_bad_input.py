@@ -497,6 +497,7 @@ def test_shipped_configs_pass_the_checks():
     (("simulate", "--steps", "-2"), "argument --steps: must be a positive integer, got -2"),
     (("simulate", "--steps", "2.5"), "argument --steps: must be a positive integer, got '2.5'"),
     (("simulate", "--controller", "mpc"), "argument --controller: invalid choice: 'mpc'"),
+    (("simulate", "--true-domain", "--wearer-clock"), "argument --wearer-clock: not allowed with argument --true-domain"),
     (("bench", "--duration", "0"), "argument --duration: must be a finite number > 0, got 0"),
     (("bench", "--duration", "inf"), "argument --duration: must be a finite number > 0, got inf"),
 ])
