@@ -183,8 +183,8 @@ class WearerDomain(LeafSystem):
         self.DeclareVectorOutputPort(ports.DOMAIN, 1, self._calc)
 
     def _calc(self, context, output):
-        phase = float(self.get_input_port().Eval(context)[0]) % self.gait.period
-        output.SetFromVector([float(ports.DOMAIN_NAMES.index(self.gait.sample(phase)[3]))])
+        domain = self.gait.domain_at(float(self.get_input_port().Eval(context)[0]))  # periodic
+        output.SetFromVector([float(ports.DOMAIN_NAMES.index(domain))])
 
 
 class GaitPlayback(LeafSystem):
