@@ -31,13 +31,25 @@ NODE_CACHE_SIZE = 256  # node passes kept: a domain's dynamics bindings all run 
 
 def autodiff_wrap(function):
     """Turn ``function(z, jacobian: bool) -> (value, jacobian or None)`` on floats into a Drake
-    constraint callable."""
+    constraint callable. A non-finite z gives NaN (value and derivatives) instead of reaching the
+    plant, which refuses it with an exception that would end the solve: IPOPT treats a NaN at a
+    trial point as an evaluation error and shortens the step."""
+    sizes = {}
 
     def evaluate(z):
-        if z.dtype == object:
-            value, jacobian = function(ExtractValue(z).ravel(), True)
+        autodiff = z.dtype == object
+        x = ExtractValue(z).ravel() if autodiff else np.asarray(z, float)
+        if not np.all(np.isfinite(x)):
+            if x.size not in sizes:  # the value's length, learned once at z = 0
+                sizes[x.size] = len(function(np.zeros(x.size), False)[0])
+            nan = np.full(sizes[x.size], np.nan)
+            if not autodiff:
+                return nan
+            return InitializeAutoDiff(nan, np.full((nan.size, ExtractGradient(z).shape[1]), np.nan)).ravel()
+        if autodiff:
+            value, jacobian = function(x, True)
             return InitializeAutoDiff(value, jacobian @ ExtractGradient(z)).ravel()
-        return function(z, False)[0]
+        return function(x, False)[0]
 
     return evaluate
 

@@ -59,6 +59,22 @@ class GradientTest(unittest.TestCase):
         # one per node (6 domains × 3 nodes) and one Bézier regularization per segment
         self.assertEqual(self.check(self.program.prog.GetAllCosts()), 6 * 3 + 4)
 
+    def test_a_non_finite_point_evaluates_to_nan_without_raising(self):
+        """IPOPT may try a trial point with NaN; the plant would refuse it with an exception
+        that ends the solve, a NaN lets IPOPT shorten the step instead. (The Python bindings:
+        Drake's linear ones take any number.)"""
+        prog, bad = self.program.prog, self.x.copy()
+        bad[::7] = np.nan
+        for binding in prog.generic_constraints() + prog.generic_costs():
+            z = prog.GetBindingVariableValues(binding, bad)
+            if np.all(np.isfinite(z)):
+                continue
+            e = binding.evaluator()
+            with self.subTest(binding=e.get_description() or type(e).__name__):
+                self.assertFalse(np.all(np.isfinite(np.atleast_1d(e.Eval(z)))))
+                derivative = ExtractGradient(np.atleast_1d(e.Eval(InitializeAutoDiff(z))))
+                self.assertFalse(np.all(np.isfinite(derivative)))
+
 
 class GuardMarginTest(unittest.TestCase):
     """The guard margins (``GaitOptions.strike_speed_mps``, ``lift_force_fraction``,
