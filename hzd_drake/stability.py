@@ -29,7 +29,10 @@ errors are reported, labelled.
 
 from __future__ import annotations
 
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -233,11 +236,13 @@ def tangent_basis(project, z, step: float = 1e-6) -> np.ndarray:
     return U[:, s > 0.5]
 
 
-def central_jacobian(f, z, basis, step: float) -> np.ndarray:
+def central_jacobian(f, z, basis, step: float, map=map) -> np.ndarray:
     """Df(z) B by central differences along the columns of ``basis`` B. For f mapping a
     manifold into itself and B an orthonormal tangent basis, Bᵀ Df(z) B is f's Jacobian in the
-    tangent coordinates."""
-    return np.column_stack([(f(z + step * b) - f(z - step * b)) / (2 * step) for b in basis.T])
+    tangent coordinates. ``map`` evaluates f at the 2k points (a process pool's, to spread them)."""
+    points = [z + sign * step * b for b in basis.T for sign in (1.0, -1.0)]
+    values = list(map(f, points))
+    return np.column_stack([(values[i] - values[i + 1]) / (2 * step) for i in range(0, len(values), 2)])
 
 
 def eigenvalues_by_magnitude(A) -> np.ndarray:
@@ -297,7 +302,7 @@ class StabilityReport:
 
 def certify(subject, gait, *, epsilon: float | None = None, accuracy: float = 1e-8, witness_accuracy: float = 1e-10,
             fd_step: float = 1e-4, newton_steps: int = 2, check_fd_step: bool = False,
-            initial_state=None) -> StabilityReport:
+            initial_state=None, workers: int = 1) -> StabilityReport:
     """Fixed-point error and Poincaré eigenvalues of ``gait`` for ``subject`` (module docstring).
 
     ``epsilon`` of the output-zeroing gains defaults to the gait's own ``output_epsilon``, the ε
@@ -307,7 +312,13 @@ def certify(subject, gait, *, epsilon: float | None = None, accuracy: float = 1e
     first rhs node if it has node states). The nominal cycle is also run at 10× tighter
     accuracy: the difference of the two end states is the integration-error estimate.
     ``check_fd_step`` recomputes the Jacobian with a 10× larger step and reports the largest
-    change of an eigenvalue magnitude (doubles the cost)."""
+    change of an eigenvalue magnitude (doubles the cost).
+
+    ``workers`` > 1 spreads the Jacobian's 2·15 cycles over that many processes, each with its
+    own closed loop built from the same arguments (the same numbers as ``workers=1``): they are
+    independent, and the Jacobian is ~90 % of the cost (30 of the ~34 cycles)."""
+    if workers < 1:
+        raise ValueError(f"workers must be ≥ 1, got {workers}")
     from hzd_drake.closed_loop import gait_state  # heavy (station, sensors): only when certifying
 
     start = time.perf_counter()
@@ -321,7 +332,7 @@ def certify(subject, gait, *, epsilon: float | None = None, accuracy: float = 1e
     z_gait = P.to_section(*(gait_state(model, gait) if initial_state is None else initial_state))
     z0 = P.project(z_gait)
     settings = {"epsilon": epsilon, "accuracy": accuracy, "witness_accuracy": witness_accuracy, "fd_step": fd_step,
-                "newton_steps": newton_steps, "section": f"just after the entry into {SECTION}",
+                "newton_steps": newton_steps, "workers": workers, "section": f"just after the entry into {SECTION}",
                 "coordinates": "z = (q without q_x, v); Jacobian in a 15-dim tangent basis of the rhs states"}
     nominal = P.cycle(z0)
     report = StabilityReport(None, None, np.zeros(0), None, _by_actuator(nominal.peak_torque), nominal.domains,
@@ -335,22 +346,42 @@ def certify(subject, gait, *, epsilon: float | None = None, accuracy: float = 1e
         report.checks["integration_error_estimate"] = float(np.linalg.norm(
             ReturnMap(tight, max_time=max_time)(z0) - Pz0))
         U = tangent_basis(P.project, z0)
-
-        def mapped(z):
-            return P(P.project(z))
-
-        A = U.T @ central_jacobian(mapped, z0, U, fd_step)
-        report.eigenvalues = eigenvalues_by_magnitude(A)
-        if check_fd_step:
-            coarse = np.abs(eigenvalues_by_magnitude(U.T @ central_jacobian(mapped, z0, U, 10 * fd_step)))
-            report.checks["fd_step_check"] = {
-                "fd_step": 10 * fd_step, "poincare_eigenvalues_abs": [float(x) for x in coarse],
-                "max_abs_change": float(np.max(np.abs(coarse - np.abs(report.eigenvalues))))}
+        pool = (nullcontext(None) if workers == 1 else ProcessPoolExecutor(
+            workers, multiprocessing.get_context("spawn"), _start_worker,
+            (subject, gait, gains, accuracy, witness_accuracy, max_time)))
+        with pool as executor:
+            if executor is None:
+                mapped, evaluate = (lambda z: P(P.project(z))), map
+            else:
+                mapped, evaluate = _projected_return, executor.map
+            A = U.T @ central_jacobian(mapped, z0, U, fd_step, evaluate)
+            report.eigenvalues = eigenvalues_by_magnitude(A)
+            if check_fd_step:
+                coarse = np.abs(eigenvalues_by_magnitude(U.T @ central_jacobian(mapped, z0, U, 10 * fd_step, evaluate)))
+                report.checks["fd_step_check"] = {
+                    "fd_step": 10 * fd_step, "poincare_eigenvalues_abs": [float(x) for x in coarse],
+                    "max_abs_change": float(np.max(np.abs(coarse - np.abs(report.eigenvalues))))}
         report.refined_fixed_point_error = _refine(P, z0, Pz0, U, A, newton_steps)
     except CycleError as error:
         report.failure = str(error)
     report.wall_time_s = time.perf_counter() - start
     return report
+
+
+_WORKER = {}
+"""In a worker process of ``certify``'s pool: its return map, built by ``_start_worker``."""
+
+
+def _start_worker(subject, gait, gains, accuracy, witness_accuracy, max_time) -> None:
+    loop = ClosedLoop(Model(subject), gait, gains=gains, accuracy=accuracy, witness_accuracy=witness_accuracy)
+    _WORKER["map"] = ReturnMap(loop, max_time=max_time)
+
+
+def _projected_return(z) -> np.ndarray:
+    """P(Π(z)) in a pool worker: the map whose Jacobian ``certify`` takes (a module function, so
+    that the pool can pickle it)."""
+    P = _WORKER["map"]
+    return P(P.project(z))
 
 
 def _refine(P: ReturnMap, z, Pz, U, A, steps: int) -> float | None:

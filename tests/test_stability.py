@@ -5,7 +5,9 @@ with the reset applied, a failed cycle is reported as such, the map is smooth, a
 finite-difference Jacobian and its eigenvalues are right on maps with a known answer."""
 
 import json
+import multiprocessing
 import unittest
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
@@ -19,6 +21,7 @@ from hzd_drake.hybrid import six_domain_walk
 from hzd_drake.hybrid_model import HybridModel, make_simulator
 from hzd_drake.gait import load_shipped_gait
 from hzd_drake.model import Model
+from hzd_drake import stability
 from hzd_drake.stability import (
     ClosedLoop,
     CycleError,
@@ -129,6 +132,22 @@ class ClosedLoopRuns(Fixture):
         self.assertEqual(data["domains"], ["rhs", "rts"])
         self.assertLess(data["checks"]["start_projection_distance"], 1e-9)  # gait_state is consistent
 
+    def test_a_pool_worker_maps_as_the_certifying_process_does(self):
+        """``certify(workers=N)``'s worker: its own closed loop from the same arguments, run in a
+        spawned process, ends the cycle as the in-process return map does (here: the same
+        failure, raised through the pool)."""
+        gains, max_time = OutputZeroingGains(), 2.0 * sum(self.gait.duration.values())
+        P = ReturnMap(ClosedLoop(self.model, self.gait, gains=gains, accuracy=1e-7), max_time=max_time)
+        z0 = P.project(P.to_section(*self.start))
+        with self.assertRaises(CycleError) as here:
+            P(P.project(z0))
+        arguments = (SUBJECT, self.gait, gains, 1e-7, 1e-10, max_time)
+        with ProcessPoolExecutor(1, multiprocessing.get_context("spawn"), stability._start_worker, arguments) as pool:
+            with self.assertRaises(CycleError) as there:
+                list(pool.map(stability._projected_return, [z0]))
+        self.assertIn("diverging in rts", str(there.exception))
+        self.assertEqual(str(there.exception), str(here.exception))
+
     def test_the_map_to_the_next_entry_is_deterministic_and_smooth(self):
         """The rhs → rts passage, as a function of the rhs start state on its manifold: equal
         results on repetition, and central differences with two steps agree along two directions
@@ -156,7 +175,7 @@ class ShippedGaitCycle(unittest.TestCase):
     """One cycle of subject 1's shipped gait on the exact model (the certificate's closed loop,
     the toe strikes on the clock): all six domains in the cycle's order, each guard close to the
     gait's own time, and back at rhs within the gait's mesh error of its start. The full
-    certificate (30-odd cycles, ~15 min) is ``hzd-drake stability``; its result is in
+    certificate (34 cycles, 10 min on one core, 6 on two) is ``hzd-drake stability``; its result is in
     docs/findings.md §3."""
 
     def test_one_cycle_returns_near_its_start(self):
@@ -183,6 +202,13 @@ class JacobianAndEigenvalues(unittest.TestCase):
         lam = eigenvalues_by_magnitude(J)
         self.assertTrue(np.all(np.diff(np.abs(lam)) <= 1e-15))
         np.testing.assert_allclose(np.sort_complex(lam), np.sort_complex(np.linalg.eigvals(A)), atol=1e-10)
+
+    def test_a_process_pool_map_gives_the_same_jacobian(self):
+        z, basis = RNG.normal(size=4), np.linalg.qr(RNG.normal(size=(4, 4)))[0][:, :3]
+        serial = central_jacobian(np.sin, z, basis, 1e-5)
+        with ProcessPoolExecutor(2, multiprocessing.get_context("spawn")) as pool:
+            np.testing.assert_array_equal(central_jacobian(np.sin, z, basis, 1e-5, pool.map), serial)
+        np.testing.assert_allclose(serial, np.cos(z)[:, None] * basis, atol=1e-9)
 
     def test_map_on_a_manifold_through_its_projection(self):
         """f = A on the plane S ⊂ ℝ⁴ (A S ⊂ S), off-plane points first projected obliquely onto S
