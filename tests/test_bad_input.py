@@ -326,7 +326,7 @@ def test_commands_refuse_bad_gait_files(capsys, bad_gait, command, subject, kind
 
 
 @pytest.mark.parametrize("option, value", [("--fd-step", "0"), ("--accuracy", "-1e-8"), ("--epsilon", "nan"),
-                                           ("--newton-steps", "11")])
+                                           ("--newton-steps", "11"), ("--workers", "0")])
 def test_stability_refuses_bad_settings_before_certifying(capsys, option, value):
     with mock.patch("hzd_drake.stability.certify") as certify:
         assert_refused(capsys, option, "stability", option, value)
@@ -336,10 +336,11 @@ def test_stability_refuses_bad_settings_before_certifying(capsys, option, value)
 def test_stability_passes_its_settings_to_certify(capsys):
     with mock.patch("hzd_drake.stability.certify", side_effect=RuntimeError("stop")) as certify, \
             pytest.raises(RuntimeError, match="stop"):
-        main(["stability", "--epsilon", "0.04", "--fd-step", "2e-4", "--newton-steps", "0", "--fd-check"])
+        main(["stability", "--epsilon", "0.04", "--fd-step", "2e-4", "--newton-steps", "0", "--fd-check",
+              "--workers", "3"])
     settings = certify.call_args.kwargs
-    assert (settings["epsilon"], settings["fd_step"], settings["newton_steps"], settings["check_fd_step"]) == \
-        (0.04, 2e-4, 0, True)
+    assert (settings["epsilon"], settings["fd_step"], settings["newton_steps"], settings["check_fd_step"],
+            settings["workers"]) == (0.04, 2e-4, 0, True, 3)
     assert settings["accuracy"] == 1e-8
 
 
