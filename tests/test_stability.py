@@ -132,6 +132,10 @@ class ClosedLoopRuns(Fixture):
         self.assertEqual(data["domains"], ["rhs", "rts"])
         self.assertLess(data["checks"]["start_projection_distance"], 1e-9)  # gait_state is consistent
 
+    def test_certify_refuses_fewer_than_one_worker(self):
+        with self.assertRaisesRegex(ValueError, "workers must be ≥ 1"):
+            certify(SUBJECT, self.gait, workers=0)
+
     def test_a_pool_worker_maps_as_the_certifying_process_does(self):
         """``certify(workers=N)``'s worker: its own closed loop from the same arguments, run in a
         spawned process, ends the cycle as the in-process return map does (here: the same
