@@ -236,12 +236,13 @@ def tangent_basis(project, z, step: float = 1e-6) -> np.ndarray:
     return U[:, s > 0.5]
 
 
-def central_jacobian(f, z, basis, step: float, map=map) -> np.ndarray:
+def central_jacobian(f, z, basis, step: float, mapper=map) -> np.ndarray:
     """Df(z) B by central differences along the columns of ``basis`` B. For f mapping a
     manifold into itself and B an orthonormal tangent basis, Bᵀ Df(z) B is f's Jacobian in the
-    tangent coordinates. ``map`` evaluates f at the 2k points (a process pool's, to spread them)."""
+    tangent coordinates. ``mapper(f, points)`` evaluates f at the 2k points (a process pool's
+    ``map`` spreads them)."""
     points = [z + sign * step * b for b in basis.T for sign in (1.0, -1.0)]
-    values = list(map(f, points))
+    values = list(mapper(f, points))
     return np.column_stack([(values[i] - values[i + 1]) / (2 * step) for i in range(0, len(values), 2)])
 
 

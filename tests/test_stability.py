@@ -14,6 +14,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 from hzd_drake import domain_dynamics as dd
 from hzd_drake import human_data as hd
+from hzd_drake import stability
 from hzd_drake.closed_loop import gait_state
 from hzd_drake.controllers.gait import human_data_gait
 from hzd_drake.controllers.output_zeroing import OutputZeroingControl, OutputZeroingController, OutputZeroingGains
@@ -21,7 +22,6 @@ from hzd_drake.hybrid import six_domain_walk
 from hzd_drake.hybrid_model import HybridModel, make_simulator
 from hzd_drake.gait import load_shipped_gait
 from hzd_drake.model import Model
-from hzd_drake import stability
 from hzd_drake.stability import (
     ClosedLoop,
     CycleError,
