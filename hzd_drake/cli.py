@@ -368,6 +368,10 @@ def cmd_stability(args) -> None:
              "Poincaré |eigenvalues|: " + ", ".join(f"{x:.3g}" for x in report.poincare_eigenvalues_abs[:6]),
              f"stable: {result['stable']}" + (f" — {report.failure}" if report.failure else ""),
              "peak |u| N·m: " + ", ".join(f"{k} {v:.1f}" for k, v in report.peak_torque_nm.items())]
+    residual = report.checks.get("fixed_point_residual")
+    if residual:
+        largest = sorted(residual.items(), key=lambda item: -abs(item[1]))[:4]
+        lines.insert(1, "largest components of P(z) − z: " + ", ".join(f"{k} {v:.2g}" for k, v in largest))
     _print_result(args, result, lines)
 
 

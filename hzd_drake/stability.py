@@ -199,6 +199,12 @@ class ReturnMap:
     def to_section(self, q, v) -> np.ndarray:
         return np.concatenate([np.delete(q, self.forward), v])
 
+    def section_names(self) -> list[str]:
+        """The paper's name of each entry of z: the coordinates but q_x, then "v_" + every one."""
+        model = self.loop.model
+        names = sorted((c.paper for c in model.coordinates), key=model.index)
+        return [n for n in names if n != FORWARD] + [f"v_{n}" for n in names]
+
     def from_section(self, z) -> tuple[np.ndarray, np.ndarray]:
         n = self.nq - 1
         return np.insert(z[:n], self.forward, 0.0), np.array(z[n:], float)
@@ -260,8 +266,9 @@ class StabilityReport:
     """What ``certify`` measured. Errors are 2-norms over z (module docstring): the fixed-point
     error at the gait's own rhs start state, and the smallest reached by the chord-Newton
     refinement; eigenvalues are those of P's Jacobian on the 15-dimensional section (largest
-    |λ| first). ``checks``: the start state's distance to the rhs manifold, the stride, the
-    integration-error estimate and, if asked for, the FD-step check. ``failure`` is non-empty
+    |λ| first). ``checks``: the start state's distance to the rhs manifold, P(z*) − z* by
+    coordinate (``ReturnMap.section_names``), the stride, the integration-error estimate and,
+    if asked for, the FD-step check. ``failure`` is non-empty
     when no cycle was completed (from the gait's state, or from a perturbed one)."""
 
     fixed_point_error: float | None
@@ -341,6 +348,7 @@ def certify(subject, gait, *, epsilon: float | None = None, accuracy: float = 1e
     try:
         Pz0 = P.end_state(nominal)
         report.fixed_point_error = float(np.linalg.norm(Pz0 - z0))
+        report.checks["fixed_point_residual"] = {name: float(x) for name, x in zip(P.section_names(), Pz0 - z0)}
         report.cycle_time_s = nominal.time
         report.checks["stride_length_m"] = float(nominal.q[P.forward])
         tight = ClosedLoop(model, gait, gains=gains, accuracy=accuracy / 10, witness_accuracy=witness_accuracy)

@@ -4,10 +4,13 @@ independent ``domain_dynamics.solve_dynamics``), the closed loop stops exactly a
 with the reset applied, a failed cycle is reported as such, the map is smooth, and the
 finite-difference Jacobian and its eigenvalues are right on maps with a known answer."""
 
+import io
 import json
 import multiprocessing
 import unittest
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import redirect_stdout
+from unittest import mock
 
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
@@ -15,6 +18,7 @@ from pydrake.systems.framework import DiagramBuilder
 from hzd_drake import domain_dynamics as dd
 from hzd_drake import human_data as hd
 from hzd_drake import stability
+from hzd_drake.cli import main
 from hzd_drake.closed_loop import gait_state
 from hzd_drake.controllers.gait import human_data_gait
 from hzd_drake.controllers.output_zeroing import OutputZeroingControl, OutputZeroingController, OutputZeroingGains
@@ -132,6 +136,17 @@ class ClosedLoopRuns(Fixture):
         self.assertEqual(data["domains"], ["rhs", "rts"])
         self.assertLess(data["checks"]["start_projection_distance"], 1e-9)  # gait_state is consistent
 
+    def test_section_names_label_the_section_coordinates(self):
+        P = ReturnMap(self.loop)
+        names = P.section_names()
+        self.assertEqual(len(names), 21)
+        self.assertNotIn("q_x", names)
+        q, v = np.zeros(self.model.num_positions), np.zeros(self.model.num_positions)
+        q[self.model.index("theta_pk")], v[self.model.index("q_x")], v[self.model.index("q_ls")] = 1.0, 2.0, 3.0
+        labelled = dict(zip(names, P.to_section(q, v)))
+        self.assertEqual((labelled["theta_pk"], labelled["v_q_x"], labelled["v_q_ls"]), (1.0, 2.0, 3.0))
+        self.assertEqual(sum(labelled.values()), 6.0)
+
     def test_certify_refuses_fewer_than_one_worker(self):
         with self.assertRaisesRegex(ValueError, "workers must be ≥ 1"):
             certify(SUBJECT, self.gait, workers=0)
@@ -230,6 +245,15 @@ class JacobianAndEigenvalues(unittest.TestCase):
         np.testing.assert_allclose(U @ U.T, S @ S.T, atol=1e-8)
         lam = eigenvalues_by_magnitude(U.T @ central_jacobian(lambda x: A @ project(x), x0, U, 1e-4))
         np.testing.assert_allclose(np.sort_complex(lam), np.sort_complex(np.linalg.eigvals(R)), atol=1e-8)
+
+    def test_the_command_names_the_largest_residual_components_first(self):
+        residual = {"theta_pk": 1e-4, "v_q_z": -3e-4, "q_z": 2e-5}
+        report = StabilityReport(5e-4, 1e-8, np.array([0.008]), 1.2, {}, [], 1.0, {},
+                                 checks={"fixed_point_residual": residual})
+        with mock.patch("hzd_drake.stability.certify", return_value=report), redirect_stdout(io.StringIO()) as out:
+            main(["stability", "--subject", "1"])
+        line = next(text for text in out.getvalue().splitlines() if "P(z) − z" in text)
+        self.assertEqual(line, "largest components of P(z) − z: v_q_z -0.0003, theta_pk 0.0001, q_z 2e-05")
 
     def test_report_json_and_stability_verdict(self):
         report = StabilityReport(1e-6, 1e-9, np.array([0.9, -0.2 + 0.5j, 0.0]), 1.1, {}, [], 1.0, {})
