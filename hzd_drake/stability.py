@@ -220,6 +220,10 @@ class ReturnMap:
     def __call__(self, z) -> np.ndarray:
         return self.end_state(self.cycle(z))
 
+    def projected(self, z) -> np.ndarray:
+        """P(Π(z)): the map of any z near the section, the one whose Jacobian ``certify`` takes."""
+        return self(self.project(z))
+
     def end_state(self, passage: Passage) -> np.ndarray:
         """The cycle's end state in section coordinates, or ``CycleError``."""
         if passage.failure:
@@ -268,8 +272,8 @@ class StabilityReport:
     refinement; eigenvalues are those of P's Jacobian on the 15-dimensional section (largest
     |λ| first). ``checks``: the start state's distance to the rhs manifold, P(z*) − z* by
     coordinate (``ReturnMap.section_names``), the stride, the integration-error estimate and,
-    if asked for, the FD-step check. ``failure`` is non-empty
-    when no cycle was completed (from the gait's state, or from a perturbed one)."""
+    if asked for, the FD-step check. ``failure`` is non-empty when no cycle was completed (from
+    the gait's state, or from a perturbed one)."""
 
     fixed_point_error: float | None
     refined_fixed_point_error: float | None
@@ -359,10 +363,7 @@ def certify(subject, gait, *, epsilon: float | None = None, accuracy: float = 1e
             workers, multiprocessing.get_context("spawn"), _start_worker,
             (subject, gait, gains, accuracy, witness_accuracy, max_time)))
         with pool as executor:
-            if executor is None:
-                mapped, evaluate = (lambda z: P(P.project(z))), map
-            else:
-                mapped, evaluate = _projected_return, executor.map
+            mapped, evaluate = (P.projected, map) if executor is None else (_projected_return, executor.map)
             A = U.T @ central_jacobian(mapped, z0, U, fd_step, evaluate)
             report.eigenvalues = eigenvalues_by_magnitude(A)
             if check_fd_step:
@@ -387,10 +388,8 @@ def _start_worker(subject, gait, gains, accuracy, witness_accuracy, max_time) ->
 
 
 def _projected_return(z) -> np.ndarray:
-    """P(Π(z)) in a pool worker: the map whose Jacobian ``certify`` takes (a module function, so
-    that the pool can pickle it)."""
-    P = _WORKER["map"]
-    return P(P.project(z))
+    """``ReturnMap.projected`` in a pool worker (a module function, so that the pool can pickle it)."""
+    return _WORKER["map"].projected(z)
 
 
 def _refine(P: ReturnMap, z, Pz, U, A, steps: int) -> float | None:
