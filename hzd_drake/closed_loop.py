@@ -144,7 +144,9 @@ LOGGED = {
 }
 """Log name → (system, output port). ``prosthesis_domain`` and its entry time are the phase the
 controller's ticks ran on — whatever fed it (the insole tracker, ``true_domain``,
-``wearer_clock``, a latency fault)."""
+``wearer_clock``, a latency fault). ``contact_forces`` at sample k are the forces the plant applied
+over the step that ended there, [t_{k−1}, t_k] (``test_faults`` balances them against the
+momentum to 10⁻² N·s)."""
 
 
 @dataclass

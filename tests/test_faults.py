@@ -232,7 +232,9 @@ class PlantFaults(unittest.TestCase):
 
     def test_push_in_the_closed_loop_adds_its_impulse_to_the_momentum(self):
         """M Δv_com − ∫ Σ f_x,ground dt is the impulse of the external forces: 0 without the push,
-        F·d with it (the contact forces are logged per plant step); the runs agree before it."""
+        F·d with it; the runs agree before it. The contact forces are logged per plant step, sample
+        k holding the step that ends at t_k, so samples k0+1 … k1 are what acted from x(t_k0) to
+        x(t_k1). (Summed one sample early, the balance misses by 0.11 N·s.)"""
         gait, force, duration = load_shipped_gait(1), 200.0, 0.1
         residual, states = [], []
         for faults in ((), (Fault("push", (force, duration), onset_s=ONSET),)):
@@ -240,13 +242,13 @@ class PlantFaults(unittest.TestCase):
             logs = simulate(loop, 0.3).logs
             t, x = logs["state"]
             k0, k1 = np.searchsorted(t, [ONSET / 2, ONSET + 1.5 * duration])
-            ground = logs["contact_forces"][1][0::2].sum(axis=0)[k0:k1].sum() * H
+            ground = logs["contact_forces"][1][0::2].sum(axis=0)[k0 + 1:k1 + 1].sum() * H
             model = loop.station.model
             residual.append(model.total_mass() * (com_velocity(model, x[:, k1]) - com_velocity(model, x[:, k0])) - ground)
             states.append(x[:, t < ONSET])
         np.testing.assert_array_equal(states[0], states[1])
-        self.assertLess(abs(residual[0]), 1.0)
-        self.assertLess(abs(residual[1] - force * duration), 1.0)
+        self.assertLess(abs(residual[0]), 0.01)
+        self.assertLess(abs(residual[1] - force * duration), 0.01)
 
 
 class Parsing(unittest.TestCase):
