@@ -147,6 +147,7 @@ def cmd_experiment(args) -> None:
     from hzd_drake.atomic import write_text
     from hzd_drake.urdf import write_model
 
+    configs = _configs(args)
     out = _output(args.out, "--out", directory=True)
     files, figures, subjects = [], [], []
     start = time.perf_counter()
@@ -170,14 +171,15 @@ def cmd_experiment(args) -> None:
     lines = [f"  {s['subject']['name']}: {s['total_mass_kg']:.2f} kg, lift {100 * s['dimensions_m']['shoe_lift_m']:.1f} cm"
              for s in subjects]
     cycles = args.cycles or (1 if args.quick else 8)  # --cycles wins over --quick
-    print(f"[{time.perf_counter() - start:5.1f} s] experiment: {cycles} analysed step cycle(s) per run", flush=True)
-    experiment = run_experiment(out, cycles=cycles, progress=lambda line: print(line, flush=True))
+    print(f"[{time.perf_counter() - start:5.1f} s] experiment: {cycles} analysed step cycle(s) per run"
+          + _config_note(args), flush=True)
+    experiment = run_experiment(out, cycles=cycles, progress=lambda line: print(line, flush=True), **configs)
     tables = [str(p) for p in experiment.files if p.suffix in (".md", ".csv")]
     figures += [str(p) for p in experiment.files if str(p) not in tables]
     lines += table_markdown(experiment.cases).splitlines()
     lines.append(f"wrote {len(files)} URDF files, {len(figures)} figures, {summary} and {', '.join(tables)} under {out}/")
     _print_result(args, {"files": files, "figures": figures, "subjects": str(summary), "tables": tables,
-                         "table": experiment.rows()}, lines)
+                         "table": experiment.rows(), **_config_sources(args)}, lines)
 
 
 def _data_set_number(subject: Subject) -> int:
@@ -228,6 +230,27 @@ def cmd_optimize(args) -> None:
     _print_result(args, result, lines)
 
 
+def _configs(args) -> dict:
+    """``build_closed_loop``'s ``prosthesis_config`` and ``station_config`` from
+    ``--controller-config`` and ``--station-config`` (None: the shipped file), read strictly
+    (``yaml_config``) before anything runs or is written."""
+    from hzd_drake.controllers.config import load_config as load_controller_config
+    from hzd_drake.sensors import load_config as load_station_config
+
+    return {"prosthesis_config": load_controller_config(args.controller_config) if args.controller_config else None,
+            "station_config": load_station_config(args.station_config) if args.station_config else None}
+
+
+def _config_sources(args) -> dict:
+    """Which configuration files a run used, for its JSON and its progress output."""
+    return {"controller_config": args.controller_config or "shipped", "station_config": args.station_config or "shipped"}
+
+
+def _config_note(args) -> str:
+    return "".join(f", {key.replace('_', ' ')} {value}" for key, value in _config_sources(args).items()
+                   if value != "shipped")
+
+
 def _gait_for(args, subject: Subject):
     """``--gait FILE``, else the shipped gait of ``--subject``; a clear error if neither exists."""
     from hzd_drake.gait import Gait, load_shipped_gait
@@ -245,6 +268,7 @@ def cmd_simulate(args) -> None:
     from hzd_drake.closed_loop import build_closed_loop, gait_state, simulate
 
     subject = subject_from_args(args)
+    configs = _configs(args)
     if args.meshcat_html:
         _output(args.meshcat_html, "--meshcat-html")
     gait = _gait_for(args, subject)
@@ -254,11 +278,11 @@ def cmd_simulate(args) -> None:
 
         meshcat = Meshcat()
     loop = build_closed_loop(subject, gait, args.controller, meshcat=meshcat, hardware_stub=args.hardware_stub,
-                             faults=args.fault, true_domain=args.true_domain, wearer_clock=args.wearer_clock)
+                             faults=args.fault, true_domain=args.true_domain, wearer_clock=args.wearer_clock, **configs)
     duration = args.steps * gait.period
     print(f"{subject.name}: {args.controller} controller, {args.steps} steps ({duration:.2f} s)"
           + (" through the LCM hardware stub" if args.hardware_stub else "")
-          + "".join(f", fault {fault}" for fault in args.fault), flush=True)
+          + "".join(f", fault {fault}" for fault in args.fault) + _config_note(args), flush=True)
     if meshcat is not None:
         meshcat.StartRecording()
     result = simulate(loop, duration, initial_state=gait_state(loop.model, gait))
@@ -273,7 +297,7 @@ def cmd_simulate(args) -> None:
            "fall_reason": summary["fall_reason"], "knee_rmse_rad": summary["knee_rmse_rad"],
            "ankle_rmse_rad": summary["ankle_rmse_rad"], "realtime_factor": summary["realtime_factor"],
            "qp_failures": summary["qp_failures"], "sim_time_s": summary["sim_time"],
-           "faults": [str(fault) for fault in args.fault]}
+           "faults": [str(fault) for fault in args.fault], **_config_sources(args)}
     lines = [f"simulated {summary['sim_time']:.2f} s: {summary['steps_completed']} steps, "
              + (f"FELL ({summary['fall_reason']})" if summary["fell"] else "no fall"),
              f"knee RMSE {summary['knee_rmse_rad']:.4f} rad, ankle RMSE {summary['ankle_rmse_rad']:.4f} rad, "
@@ -288,15 +312,17 @@ def cmd_robustness(args) -> None:
 
     from hzd_drake.robustness import QUICK, Campaign, run_campaign, table_markdown, write_tables
 
+    configs = _configs(args)
     out = _output(args.out, "--out", directory=True)
     chosen = {"faults": args.fault, "controllers": args.controller, "subjects": args.subject, "cycles": args.cycles}
     campaign = replace(QUICK if args.quick else Campaign(),
                        **{key: tuple(value) if isinstance(value, list) else value
                           for key, value in chosen.items() if value})
-    runs = run_campaign(campaign, progress=lambda line: print(line, flush=True))
+    runs = run_campaign(campaign, progress=lambda line: print(line, flush=True), **configs)
     files = write_tables(runs, out)
     lines = table_markdown(runs).splitlines() + [f"wrote {', '.join(map(str, files))}"]
-    _print_result(args, {"rows": [run.row() for run in runs], "files": [str(f) for f in files]}, lines)
+    _print_result(args, {"rows": [run.row() for run in runs], "files": [str(f) for f in files],
+                         **_config_sources(args)}, lines)
 
 
 def _total_iterations(stages) -> int | None:
@@ -429,6 +455,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--meshcat-html", help="write a Meshcat animation of the walk to this HTML file")
     p.add_argument("--fault", action="append", type=_fault, default=[], metavar="NAME[=VALUE]",
                    help="inject a fault (repeatable; hzd_drake.faults.FAULTS, e.g. sensor_latency=0.02)")
+    _add_config_arguments(p)
     p = command("bench", cmd_bench, "benchmarks: gait solves, controller ticks, realtime factor", subject=False)
     p.add_argument("--skip-trajopt", action="store_true", help="skip the four cold gait solves")
     p.add_argument("--duration", type=_positive_float, default=1.0, help="simulated seconds per closed-loop run")
@@ -437,6 +464,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--cycles", type=_positive_int, help="analysed step cycles per run (default 8, the paper's; --quick: 1)")
     p.add_argument("--quick", action="store_true", help="1 analysed step cycle per run unless --cycles (a smoke test)")
+    _add_config_arguments(p)
     p = command("robustness", cmd_robustness, "the fault campaign: faults x controllers x subjects", subject=False)
     p.add_argument("--out", default="results", help="output folder for robustness.md/.csv (default: results)")
     p.add_argument("--cycles", type=_positive_int, help="analysed step cycles per run (default 8; --quick: 1)")
@@ -448,7 +476,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a reference subject to run (repeatable; default: both)")
     p.add_argument("--quick", action="store_true",
                    help="smoke test: subject 1, sensor controller, 3 faults, 1 cycle (plus the baseline)")
+    _add_config_arguments(p)
     return parser
+
+
+def _add_config_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--controller-config", metavar="FILE",
+                   help="prosthesis controller gains and weights: an edited copy of hzd_drake/config/controller.yaml "
+                        "(default: that file)")
+    p.add_argument("--station-config", metavar="FILE",
+                   help="sensors, domain trackers and safety layer: an edited copy of hzd_drake/config/sensors.yaml "
+                        "(default: that file)")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -171,10 +171,11 @@ class CaseResult:
 
 
 def run_case(subject_number: int, controller: str, gait=None, cycles: int = 8, settle_cycles: int = 1,
-             progress=print, faults=()) -> CaseResult:
+             progress=print, faults=(), prosthesis_config=None, station_config=None) -> CaseResult:
     """Walk reference subject ``subject_number`` with ``controller`` for (settle_cycles + cycles)
     gait periods + a margin (``gait``: default the shipped gait) and analyse the ``cycles`` cycles
-    after the settling ones (module docstring), with ``faults`` (``faults.Fault``) inserted.
+    after the settling ones (module docstring), with ``faults`` (``faults.Fault``) inserted and
+    the controller and station configurations given (default: the shipped files).
 
     Over those cycles: knee/ankle RMSE (rad) of actual vs desired y^d (paper Table I) and vs the
     subject's human-data fits α^H at each sample's stride fraction (:func:`stride_fraction`: time
@@ -182,7 +183,8 @@ def run_case(subject_number: int, controller: str, gait=None, cycles: int = 8, s
     QP fallback ticks and peak |prosthesis torque|. NaN RMSE when no cycle was analysed."""
     gait, label = (load_shipped_gait(subject_number), "shipped gait") if gait is None else (gait, "given gait")
     period = float(sum(gait.duration.values()))
-    loop = build_closed_loop(REFERENCE_SUBJECTS[subject_number], gait, controller, faults=faults)
+    loop = build_closed_loop(REFERENCE_SUBJECTS[subject_number], gait, controller, faults=faults,
+                             prosthesis_config=prosthesis_config, station_config=station_config)
     duration = (settle_cycles + cycles + MARGIN_PERIODS) * period
     progress(f"  subject {subject_number}, {LABELS[controller]}: simulating {duration:.2f} s "
              f"({settle_cycles} settling + {cycles} analysed cycles of {period:.3f} s)")
@@ -307,10 +309,10 @@ class ExperimentResult:
 
 
 def run_experiment(out_dir: str | Path, subjects=(1, 2), controllers=CONTROLLERS, cycles: int = 8,
-                   progress=print, gaits: dict | None = None) -> ExperimentResult:
+                   progress=print, gaits: dict | None = None, **configs) -> ExperimentResult:
     """The six runs of paper §V (:func:`run_case`; ``gaits``: subject → gait, default each
-    subject's shipped gait), then Table I (:func:`write_tables`) and Figs. 5–6
-    (``experiment_figures``) in ``out_dir``."""
+    subject's shipped gait; ``configs``: its ``prosthesis_config`` and ``station_config``), then
+    Table I (:func:`write_tables`) and Figs. 5–6 (``experiment_figures``) in ``out_dir``."""
     from hzd_drake.experiment_figures import write_figures
 
     start = time.perf_counter()
@@ -318,6 +320,7 @@ def run_experiment(out_dir: str | Path, subjects=(1, 2), controllers=CONTROLLERS
     for subject in subjects:
         for controller in controllers:
             progress(f"[{time.perf_counter() - start:6.1f} s] run {len(cases) + 1}/{len(subjects) * len(controllers)}")
-            cases.append(run_case(subject, controller, (gaits or {}).get(subject), cycles=cycles, progress=progress))
+            cases.append(run_case(subject, controller, (gaits or {}).get(subject), cycles=cycles, progress=progress,
+                                  **configs))
     progress(f"[{time.perf_counter() - start:6.1f} s] Table I and figures")
     return ExperimentResult(cases, write_tables(cases, out_dir) + write_figures(cases, out_dir))

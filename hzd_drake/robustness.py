@@ -66,8 +66,9 @@ class Run:
         return fault | record
 
 
-def run_campaign(campaign: Campaign, progress=print) -> list[Run]:
-    """Every run of ``campaign`` (module docstring), the baseline first in each subject × controller."""
+def run_campaign(campaign: Campaign, progress=print, **configs) -> list[Run]:
+    """Every run of ``campaign`` (module docstring), the baseline first in each subject × controller;
+    ``configs``: :func:`experiment.run_case`'s ``prosthesis_config`` and ``station_config``."""
     start, runs = time.perf_counter(), []
     total = len(campaign.subjects) * len(campaign.controllers) * (1 + len(campaign.faults))
     for subject in campaign.subjects:
@@ -77,7 +78,7 @@ def run_campaign(campaign: Campaign, progress=print) -> list[Run]:
                 progress(f"[{time.perf_counter() - start:6.1f} s] run {len(runs) + 1}/{total}: fault "
                          f"{fault or BASELINE}")
                 case = run_case(subject, controller, cycles=campaign.cycles, progress=progress,
-                                faults=() if fault is None else (fault,))
+                                faults=() if fault is None else (fault,), **configs)
                 runs.append(Run(fault, case, bound))
     return runs
 

@@ -482,6 +482,50 @@ def test_shipped_configs_pass_the_checks():
     sensors.check_config(sensors.load_config())
 
 
+WALKING_COMMANDS = {"simulate": "hzd_drake.closed_loop.build_closed_loop",
+                    "experiment": "hzd_drake.experiment.run_experiment",
+                    "robustness": "hzd_drake.robustness.run_campaign"}
+"""The commands that walk, and what each hands the configurations to."""
+
+
+@pytest.mark.parametrize("command", WALKING_COMMANDS)
+@pytest.mark.parametrize("flag, shipped, edit, message", [
+    ("--controller-config", controller_config.default_config_path(), _yaml_edit("k_p: 100.0", "k_p: -1"), "k_p = -1.0"),
+    ("--station-config", sensors.CONFIG_PATH, _yaml_edit("average_scans: 32", "average_scans: 0"),
+     "insole.average_scans"),
+])
+def test_walking_commands_refuse_a_bad_config_before_any_work(capsys, tmp_path, command, flag, shipped, edit,
+                                                               message):
+    path = tmp_path / "config.yaml"
+    path.write_text(edit(Path(shipped).read_text()))
+    out = ["--out", tmp_path / "results"] if command != "simulate" else []
+    with mock.patch(WALKING_COMMANDS[command]) as walk:
+        err = assert_refused(capsys, message, command, flag, path, *out)
+    assert f"config file {path}" in err
+    walk.assert_not_called()
+    assert files_under(tmp_path) == ["config.yaml"]
+
+
+@pytest.mark.parametrize("command", WALKING_COMMANDS)
+def test_walking_commands_pass_the_configs_on(tmp_path, command):
+    """An edited gain and an edited sensor setting reach the closed loop; absent, both are the
+    shipped files (None)."""
+    controller = tmp_path / "controller.yaml"
+    controller.write_text(_yaml_edit("k_p: 100.0", "k_p: 1500.0")(Path(controller_config.default_config_path()).read_text()))
+    station = tmp_path / "sensors.yaml"
+    station.write_text(_yaml_edit("average_scans: 32", "average_scans: 1")(sensors.CONFIG_PATH.read_text()))
+    out = ["--out", tmp_path / "results"] if command != "simulate" else []
+    for flags, expected in ((["--controller-config", controller, "--station-config", station], (1500.0, 1)),
+                            ([], (None, None))):
+        with mock.patch(WALKING_COMMANDS[command], side_effect=RuntimeError("stop")) as walk, \
+                pytest.raises(RuntimeError, match="stop"):
+            main([str(a) for a in (command, *flags, *out)])
+        given = walk.call_args.kwargs
+        got = tuple(None if given[key] is None else value(given[key]) for key, value in (
+            ("prosthesis_config", lambda c: c.k_p), ("station_config", lambda c: c.insole.average_scans)))
+        assert got == expected
+
+
 # --------------------------------------------------------------------------- command-line values
 
 
