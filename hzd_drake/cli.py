@@ -356,10 +356,15 @@ def cmd_bench(args) -> None:
         "per_domain": ticks,
     }
     subject, gait = REFERENCE_SUBJECTS[1], load_shipped_gait(1)
+    result["realtime_factor_runs"] = {}
     for mode in ("sensor", "no-sensor", "pd"):
         print(f"closed loop, {mode} ...", flush=True)
-        run = simulate(build_closed_loop(subject, gait, mode), args.duration)
-        result["realtime_factor"][mode] = run.realtime_factor
+        loop = build_closed_loop(subject, gait, mode)
+        # The best of the repeats, as timeit reports: this machine's speed drifts by ±30 % from one
+        # run to the next (docs/findings.md §6), and the slow runs measure the neighbours.
+        factors = [simulate(loop, args.duration).realtime_factor for _ in range(args.repeats)]
+        result["realtime_factor"][mode] = max(factors)
+        result["realtime_factor_runs"][mode] = factors
     if not args.skip_trajopt:
         for number, subject in REFERENCE_SUBJECTS.items():
             for solver in ("ipopt", "snopt"):
@@ -459,6 +464,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("bench", cmd_bench, "benchmarks: gait solves, controller ticks, realtime factor", subject=False)
     p.add_argument("--skip-trajopt", action="store_true", help="skip the four cold gait solves")
     p.add_argument("--duration", type=_positive_float, default=1.0, help="simulated seconds per closed-loop run")
+    p.add_argument("--repeats", type=_positive_int, default=3,
+                   help="closed-loop runs per controller; the realtime factor is the best (default 3)")
     p = command("experiment", cmd_experiment, "the main job: both subjects x three controllers, Table I and figures",
                 subject=False)
     p.add_argument("--out", default="results", help="output folder (default: results)")

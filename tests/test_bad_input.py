@@ -344,6 +344,20 @@ def test_stability_passes_its_settings_to_certify(capsys):
     assert settings["accuracy"] == 1e-8
 
 
+def test_bench_reports_the_best_of_its_repeats(capsys):
+    """The realtime factor of each controller is the best of ``--repeats`` runs, all of them listed."""
+    runs = iter(mock.Mock(realtime_factor=f) for f in (0.9, 1.3, 1.1, 0.7, 1.2, 1.0))
+    with mock.patch("hzd_drake.controllers.bench.tick_benchmark",
+                    return_value={"rhs": {"median": 0.3, "p99": 0.7, "rebuilt_median": 2.0}}), \
+            mock.patch("hzd_drake.closed_loop.build_closed_loop"), \
+            mock.patch("hzd_drake.closed_loop.simulate", side_effect=lambda loop, duration: next(runs)) as simulate:
+        assert main(["bench", "--skip-trajopt", "--repeats", "2", "--duration", "0.5", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert result["realtime_factor"] == {"sensor": 1.3, "no-sensor": 1.1, "pd": 1.2}
+    assert result["realtime_factor_runs"] == {"sensor": [0.9, 1.3], "no-sensor": [1.1, 0.7], "pd": [1.2, 1.0]}
+    assert [c.args[1] for c in simulate.call_args_list] == [0.5] * 6
+
+
 def test_commands_refuse_a_missing_gait_file(capsys, tmp_path):
     absent = tmp_path / "absent.json"
     assert_refused(capsys, f"cannot read gait file {absent}", "simulate", "--gait", absent)
@@ -545,6 +559,7 @@ def test_walking_commands_pass_the_configs_on(tmp_path, command):
     (("simulate", "--true-domain", "--wearer-clock"), "argument --wearer-clock: not allowed with argument --true-domain"),
     (("bench", "--duration", "0"), "argument --duration: must be a finite number > 0, got 0"),
     (("bench", "--duration", "inf"), "argument --duration: must be a finite number > 0, got inf"),
+    (("bench", "--repeats", "0"), "argument --repeats: must be a positive integer, got 0"),
 ])
 def test_numeric_arguments(capsys, tmp_path, args, message):
     out = ["--out", tmp_path / "g.json"] if args[0] == "optimize" else []
