@@ -266,6 +266,7 @@ def cmd_simulate(args) -> None:
     """One closed-loop walk (DESIGN §6): station, sensors, trackers, prosthesis and human
     controllers, optionally through the LCM hardware stub."""
     from hzd_drake.closed_loop import build_closed_loop, gait_state, simulate
+    from hzd_drake.support import SupportConfig
 
     subject = subject_from_args(args)
     configs = _configs(args)
@@ -278,11 +279,13 @@ def cmd_simulate(args) -> None:
 
         meshcat = Meshcat()
     loop = build_closed_loop(subject, gait, args.controller, meshcat=meshcat, hardware_stub=args.hardware_stub,
-                             faults=args.fault, true_domain=args.true_domain, wearer_clock=args.wearer_clock, **configs)
+                             faults=args.fault, true_domain=args.true_domain, wearer_clock=args.wearer_clock,
+                             support=SupportConfig(bound=(args.support, 0.0, 0.0)) if args.support else None, **configs)
     duration = args.steps * gait.period
     print(f"{subject.name}: {args.controller} controller, {args.steps} steps ({duration:.2f} s)"
           + (" through the LCM hardware stub" if args.hardware_stub else "")
-          + "".join(f", fault {fault}" for fault in args.fault) + _config_note(args), flush=True)
+          + "".join(f", fault {fault}" for fault in args.fault)
+          + (f", fore-aft support ≤ {args.support:g} N" if args.support else "") + _config_note(args), flush=True)
     if meshcat is not None:
         meshcat.StartRecording()
     result = simulate(loop, duration, initial_state=gait_state(loop.model, gait))
@@ -297,11 +300,15 @@ def cmd_simulate(args) -> None:
            "fall_reason": summary["fall_reason"], "knee_rmse_rad": summary["knee_rmse_rad"],
            "ankle_rmse_rad": summary["ankle_rmse_rad"], "realtime_factor": summary["realtime_factor"],
            "qp_failures": summary["qp_failures"], "sim_time_s": summary["sim_time"],
-           "faults": [str(fault) for fault in args.fault], **_config_sources(args)}
+           "faults": [str(fault) for fault in args.fault], **_config_sources(args), "support_n": args.support}
     lines = [f"simulated {summary['sim_time']:.2f} s: {summary['steps_completed']} steps, "
              + (f"FELL ({summary['fall_reason']})" if summary["fell"] else "no fall"),
              f"knee RMSE {summary['knee_rmse_rad']:.4f} rad, ankle RMSE {summary['ankle_rmse_rad']:.4f} rad, "
              f"realtime factor {summary['realtime_factor']:.2f}"]
+    if "support" in result.extra:
+        rms, peak = (result.extra["support"][key][0] for key in ("rms", "peak"))
+        out.update(support_rms_n=rms, support_peak_n=peak)
+        lines.append(f"fore-aft support: rms {rms:.1f} N, peak {peak:.1f} N")
     _print_result(args, out, lines)
 
 
@@ -457,6 +464,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="diagnostic: give the prosthesis the station's contact-force domain, not its insole tracker's")
     phase.add_argument("--wearer-clock", action="store_true",
                        help="diagnostic: give the prosthesis the gait's domain on the wearer's clock (an oracle)")
+    p.add_argument("--support", type=_positive_float, metavar="N",
+                   help="diagnostic: a fore-aft handrail toward the gait on the wearer's clock, "
+                        "at most N newtons (hzd_drake.support)")
     p.add_argument("--meshcat-html", help="write a Meshcat animation of the walk to this HTML file")
     p.add_argument("--fault", action="append", type=_fault, default=[], metavar="NAME[=VALUE]",
                    help="inject a fault (repeatable; hzd_drake.faults.FAULTS, e.g. sensor_latency=0.02)")

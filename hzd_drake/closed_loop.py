@@ -50,6 +50,7 @@ from hzd_drake.model import Model, ground_springs
 from hzd_drake.outputs import output_names
 from hzd_drake.render import standing_positions
 from hzd_drake.station import make_station
+from hzd_drake.support import BaseSupport, SupportConfig
 
 TRANSLATION = ("q_x", "q_z")
 PROSTHESIS_JOINTS = ("theta_pk", "theta_pa")
@@ -169,7 +170,8 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
                       human_config: HumanControllerConfig | ImpedanceHumanConfig | None = None, station_config=None,
                       prosthesis_config=None, meshcat=None, limp_human: bool = False,
                       hardware_stub: bool = False, faults=(), human: str | None = None,
-                      true_domain: bool = False, wearer_clock: bool = False) -> ClosedLoop:
+                      true_domain: bool = False, wearer_clock: bool = False,
+                      support: SupportConfig | None = None) -> ClosedLoop:
     """Station + prosthesis controller (``controller`` mode) + human controller (module docstring).
     ``limp_human`` feeds zero human torque to the plant (the controller still runs and is logged):
     a walker that must fall, for checking the fall detector. ``hardware_stub`` puts the AMPRO3
@@ -181,11 +183,15 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
     otherwise); ``human_config`` is that controller's config. ``true_domain`` (a diagnostic, not
     a device) feeds the prosthesis controller the station's contact-force domain instead of its
     insole tracker's; ``wearer_clock`` (a diagnostic too: an oracle no device has) feeds it the
-    gait's domain at the impedance human's gait clock, so that its phase is the wearer's."""
+    gait's domain at the impedance human's gait clock, so that its phase is the wearer's.
+    ``support`` (a diagnostic of the wearer model) adds the handrail of ``hzd_drake.support`` on
+    the impedance human's clock, logged as ``support_force``."""
     if true_domain and wearer_clock:
         raise ValueError("true_domain and wearer_clock are two different phases for the prosthesis: pick one")
+    if support is not None and hardware_stub:
+        raise ValueError("the support acts on the simulated plant; the hardware stub's emulator does not take it")
     builder = DiagramBuilder()
-    station = make_station(subject, station_config, initial_domain="rhs", meshcat=meshcat)
+    station = make_station(subject, station_config, initial_domain="rhs", meshcat=meshcat, support=support is not None)
     if hardware_stub:
         lcm = DrakeLcm("memq://")
         s = builder.AddNamedSystem("device", make_device_emulator(station, lcm))
@@ -217,17 +223,32 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
     builder.Connect(wiring.torque, io.GetInputPort(ports.PROSTHESIS_TORQUE))
     if human.HasInputPort(ports.PROSTHESIS_TORQUE):
         builder.Connect(wiring.torque, human.GetInputPort(ports.PROSTHESIS_TORQUE))
+    handrail = None if support is None else _add_support(builder, s, human, model, gait, support)
     applied = (builder.AddSystem(ConstantVectorSource(np.zeros(ports.HUMAN_TORQUE_SIZE))).get_output_port()
                if limp_human else human.GetOutputPort(ports.HUMAN_TORQUE))
     builder.Connect(applied, s.GetInputPort(ports.HUMAN_TORQUE))
     systems = {"station": s, "prosthesis_io": io, "human": human, "prosthesis": prosthesis}
     step = station.model.plant.time_step()
+    logged = dict(LOGGED)
+    if handrail is not None:
+        systems["support"], logged[ports.SUPPORT_FORCE] = handrail, ("support", ports.SUPPORT_FORCE)
     loggers = {log: LogVectorOutput(systems[system].GetOutputPort(port), builder, publish_period=step)
-               for log, (system, port) in LOGGED.items()}
+               for log, (system, port) in logged.items()}
     diagram = builder.Build()
     diagram.set_name("closed_loop")
     return ClosedLoop(diagram, station, human, prosthesis, loggers, model, gait, prosthesis_gait, meshcat,
                       tuple(wiring.setup))
+
+
+def _add_support(builder, station, human, model: Model, gait, config: SupportConfig) -> BaseSupport:
+    """The handrail on the station's state and the wearer's clock (``build_closed_loop``)."""
+    if not human.HasOutputPort(GAIT_TIME):
+        raise ValueError("the support needs a human with a gait clock (the impedance human)")
+    support = builder.AddNamedSystem("support", BaseSupport(model, gait, config))
+    builder.Connect(station.GetOutputPort(ports.STATE), support.GetInputPort(ports.STATE))
+    builder.Connect(human.GetOutputPort(GAIT_TIME), support.GetInputPort(GAIT_TIME))
+    builder.Connect(support.get_output_port(), station.GetInputPort(ports.SUPPORT_FORCE))
+    return support
 
 
 HUMANS = ("impedance", "inverse-dynamics")
@@ -326,7 +347,17 @@ def simulate(loop: ClosedLoop, duration: float, *, initial_state=None, criteria:
         domains_entered=int(entries.size), knee_rmse_rad=knee, ankle_rmse_rad=ankle,
         qp_failures=int(np.sum(logs["qp_status"][1][0] != Status.OK)),
         human_fallbacks=int(np.sum(logs["human_status"][1][0] >= HumanStatus.FALLBACK)),
+        extra=support_summary(logs),
     )
+
+
+def support_summary(logs: dict) -> dict:
+    """{"support": {"rms": [x, z, pitch], "peak": [...]}} of a run with a support (N, N, N·m);
+    {} without one."""
+    if ports.SUPPORT_FORCE not in logs:
+        return {}
+    force = logs[ports.SUPPORT_FORCE][1]
+    return {"support": {"rms": np.sqrt(np.mean(force ** 2, axis=1)).tolist(), "peak": np.abs(force).max(axis=1).tolist()}}
 
 
 def prosthesis_rmse(loop: ClosedLoop, logs: dict, window: tuple[float, float] = (-np.inf, np.inf)) -> tuple[float, float]:

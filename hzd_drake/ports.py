@@ -44,6 +44,11 @@ HUMAN_TORQUE_SIZE = 4
 STATE = "state"
 """Truth (simulation only): the plant's [q; v] in Drake's order."""
 
+SUPPORT_FORCE = "support_force"
+"""Input (simulation only, ``make_station(support=True)``): [f_x N, f_z N, m_pitch N·m], the
+generalized forces of a handrail (``hzd_drake.support``) on ``SUPPORT_COORDINATES``."""
+SUPPORT_COORDINATES = ("q_x", "q_z", "q_pitch")
+
 
 def domain_index(domain, n: int = len(DOMAIN_NAMES)) -> int:
     """A ``prosthesis_domain`` / ``true_domain`` input value as an index < ``n``, or −1 when it

@@ -161,9 +161,10 @@ def _add_sensors(builder: DiagramBuilder, model: Model, config: StationConfig) -
 
 
 def make_station(subject: Subject, config: StationConfig | None = None, *, time_step: float = TIME_STEP_S,
-                 initial_domain: str = "rhs", meshcat=None) -> Station:
+                 initial_domain: str = "rhs", meshcat=None, support: bool = False) -> Station:
     """The simulated station of ``subject``; ``config`` defaults to ``config/sensors.yaml``;
-    ``initial_domain`` seeds both trackers; ``meshcat`` adds a visualizer."""
+    ``initial_domain`` seeds both trackers; ``meshcat`` adds a visualizer; ``support`` exports
+    the input ``support_force`` (``ports.SUPPORT_FORCE``, to be connected)."""
     config = load_config() if config is None else config
     builder = DiagramBuilder()
     model = Model(subject, time_step=time_step, builder=builder, ground=True, socket=config.socket)
@@ -191,6 +192,8 @@ def make_station(subject: Subject, config: StationConfig | None = None, *, time_
         builder.Connect(plant.get_state_output_port(), select.get_input_port())
         builder.ExportOutput(select.get_output_port(), ports.STATE)
     builder.ExportOutput(contacts.get_output_port(), CONTACT_FORCES)
+    if support:
+        _add_support_input(builder, model, rows)
     if meshcat is not None:
         from pydrake.geometry import MeshcatVisualizer
 
@@ -198,6 +201,18 @@ def make_station(subject: Subject, config: StationConfig | None = None, *, time_
     diagram = builder.Build()
     diagram.set_name("station")
     return Station(diagram, model, config, rows)
+
+
+def _add_support_input(builder: DiagramBuilder, model: Model, rows: np.ndarray) -> None:
+    """Export ``support_force`` onto the plant's applied generalized force: the full model's
+    base coordinates, at their plant rows (a compliant socket adds coordinates)."""
+    plant = model.plant
+    to_plant = np.zeros((plant.num_velocities(), len(ports.SUPPORT_COORDINATES)))
+    for j, name in enumerate(ports.SUPPORT_COORDINATES):
+        to_plant[rows[model.index(name)], j] = 1.0
+    gain = builder.AddNamedSystem("support_input", MatrixGain(to_plant))
+    builder.Connect(gain.get_output_port(), plant.get_applied_generalized_force_input_port())
+    builder.ExportInput(gain.get_input_port(), ports.SUPPORT_FORCE)
 
 
 def _state_rows(model: Model) -> np.ndarray:
