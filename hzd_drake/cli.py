@@ -139,7 +139,7 @@ def cmd_experiment(args) -> None:
     controllers in closed loop, Table I and Figs. 5–6 (``hzd_drake.experiment``)."""
     from hzd_drake import human_data as hd
     from hzd_drake.describe import describe
-    from hzd_drake.experiment import run_experiment, table_markdown
+    from hzd_drake.experiment import condition_label, run_experiment, table_markdown
     from hzd_drake.figures import joint_rmse, plot_gait
     from hzd_drake.gait import load_shipped_gait
     from hzd_drake.render import render_standing
@@ -171,15 +171,35 @@ def cmd_experiment(args) -> None:
     lines = [f"  {s['subject']['name']}: {s['total_mass_kg']:.2f} kg, lift {100 * s['dimensions_m']['shoe_lift_m']:.1f} cm"
              for s in subjects]
     cycles = args.cycles or (1 if args.quick else 8)  # --cycles wins over --quick
+    diagnostics = {"wearer_clock": args.wearer_clock, "support": _support(args)}
+    condition = condition_label(**diagnostics)
     print(f"[{time.perf_counter() - start:5.1f} s] experiment: {cycles} analysed step cycle(s) per run"
-          + _config_note(args), flush=True)
-    experiment = run_experiment(out, cycles=cycles, progress=lambda line: print(line, flush=True), **configs)
+          + (f"; DIAGNOSTIC: {condition}" if condition else "") + _config_note(args), flush=True)
+    experiment = run_experiment(out, cycles=cycles, progress=lambda line: print(line, flush=True), **configs,
+                                **diagnostics)
     tables = [str(p) for p in experiment.files if p.suffix in (".md", ".csv")]
     figures += [str(p) for p in experiment.files if str(p) not in tables]
     lines += table_markdown(experiment.cases).splitlines()
     lines.append(f"wrote {len(files)} URDF files, {len(figures)} figures, {summary} and {', '.join(tables)} under {out}/")
     _print_result(args, {"files": files, "figures": figures, "subjects": str(summary), "tables": tables,
-                         "table": experiment.rows(), **_config_sources(args)}, lines)
+                         "table": experiment.rows(), **_config_sources(args), "condition": condition or "paper"}, lines)
+
+
+def _support(args):
+    """``--support N``: the fore-aft handrail bounded at N newtons (``support.SupportConfig``), or None."""
+    from hzd_drake.support import SupportConfig
+
+    return SupportConfig(bound=(args.support, 0.0, 0.0)) if args.support else None
+
+
+def _add_diagnostic_arguments(p, phase=None) -> None:
+    """``--wearer-clock`` (in the ``phase`` group if given) and ``--support``: what a run may
+    change from the paper's experiment to tell the wearer model's share of a fall."""
+    (phase or p).add_argument("--wearer-clock", action="store_true",
+                              help="diagnostic: give the prosthesis the gait's domain on the wearer's clock (an oracle)")
+    p.add_argument("--support", type=_positive_float, metavar="N",
+                   help="diagnostic: a fore-aft handrail toward the gait on the wearer's clock, "
+                        "at most N newtons (hzd_drake.support)")
 
 
 def _data_set_number(subject: Subject) -> int:
@@ -266,7 +286,6 @@ def cmd_simulate(args) -> None:
     """One closed-loop walk (DESIGN §6): station, sensors, trackers, prosthesis and human
     controllers, optionally through the LCM hardware stub."""
     from hzd_drake.closed_loop import build_closed_loop, gait_state, simulate
-    from hzd_drake.support import SupportConfig
 
     subject = subject_from_args(args)
     configs = _configs(args)
@@ -280,7 +299,7 @@ def cmd_simulate(args) -> None:
         meshcat = Meshcat()
     loop = build_closed_loop(subject, gait, args.controller, meshcat=meshcat, hardware_stub=args.hardware_stub,
                              faults=args.fault, true_domain=args.true_domain, wearer_clock=args.wearer_clock,
-                             support=SupportConfig(bound=(args.support, 0.0, 0.0)) if args.support else None, **configs)
+                             support=_support(args), **configs)
     duration = args.steps * gait.period
     print(f"{subject.name}: {args.controller} controller, {args.steps} steps ({duration:.2f} s)"
           + (" through the LCM hardware stub" if args.hardware_stub else "")
@@ -462,11 +481,7 @@ def build_parser() -> argparse.ArgumentParser:
     phase = p.add_mutually_exclusive_group()
     phase.add_argument("--true-domain", action="store_true",
                        help="diagnostic: give the prosthesis the station's contact-force domain, not its insole tracker's")
-    phase.add_argument("--wearer-clock", action="store_true",
-                       help="diagnostic: give the prosthesis the gait's domain on the wearer's clock (an oracle)")
-    p.add_argument("--support", type=_positive_float, metavar="N",
-                   help="diagnostic: a fore-aft handrail toward the gait on the wearer's clock, "
-                        "at most N newtons (hzd_drake.support)")
+    _add_diagnostic_arguments(p, phase)
     p.add_argument("--meshcat-html", help="write a Meshcat animation of the walk to this HTML file")
     p.add_argument("--fault", action="append", type=_fault, default=[], metavar="NAME[=VALUE]",
                    help="inject a fault (repeatable; hzd_drake.faults.FAULTS, e.g. sensor_latency=0.02)")
@@ -481,6 +496,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--cycles", type=_positive_int, help="analysed step cycles per run (default 8, the paper's; --quick: 1)")
     p.add_argument("--quick", action="store_true", help="1 analysed step cycle per run unless --cycles (a smoke test)")
+    _add_diagnostic_arguments(p)
     _add_config_arguments(p)
     p = command("robustness", cmd_robustness, "the fault campaign: faults x controllers x subjects", subject=False)
     p.add_argument("--out", default="results", help="output folder for robustness.md/.csv (default: results)")

@@ -137,6 +137,7 @@ class CaseResult:
     ankle_human_rmse_rad: float
     qp_fallbacks: int
     peak_torque_nm: float
+    condition: str = ""  # "" for the paper's; else what the diagnostics changed (:func:`condition_label`)
 
     @property
     def completed_cycles(self) -> int:
@@ -165,17 +166,28 @@ class CaseResult:
             "ankle_human_rmse_rad": self.ankle_human_rmse_rad, "run_knee_rmse_rad": self.walk.knee_rmse_rad,
             "run_ankle_rmse_rad": self.walk.ankle_rmse_rad, "qp_fallbacks": self.qp_fallbacks,
             "peak_torque_nm": self.peak_torque_nm, "sim_time_s": self.walk.sim_time,
-            "realtime_factor": self.walk.realtime_factor,
+            "realtime_factor": self.walk.realtime_factor, "condition": self.condition or "paper",
         }
         return {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in record.items()}
 
 
+def condition_label(wearer_clock: bool = False, support=None) -> str:
+    """What the diagnostics of ``build_closed_loop`` change from the paper's experiment, in words;
+    "" when nothing."""
+    parts = (["the wearer's clock as the prosthesis's phase"] if wearer_clock else []) + (
+        [f"fore-aft support ≤ {support.bound[0]:g} N"] if support is not None else [])
+    return ", ".join(parts)
+
+
 def run_case(subject_number: int, controller: str, gait=None, cycles: int = 8, settle_cycles: int = 1,
-             progress=print, faults=(), prosthesis_config=None, station_config=None) -> CaseResult:
+             progress=print, faults=(), prosthesis_config=None, station_config=None, wearer_clock: bool = False,
+             support=None) -> CaseResult:
     """Walk reference subject ``subject_number`` with ``controller`` for (settle_cycles + cycles)
     gait periods + a margin (``gait``: default the shipped gait) and analyse the ``cycles`` cycles
     after the settling ones (module docstring), with ``faults`` (``faults.Fault``) inserted and
     the controller and station configurations given (default: the shipped files).
+    ``wearer_clock`` and ``support`` (a ``support.SupportConfig``) are the diagnostics of
+    ``build_closed_loop``; the result names them (``CaseResult.condition``).
 
     Over those cycles: knee/ankle RMSE (rad) of actual vs desired y^d (paper Table I) and vs the
     subject's human-data fits α^H at each sample's stride fraction (:func:`stride_fraction`: time
@@ -184,7 +196,8 @@ def run_case(subject_number: int, controller: str, gait=None, cycles: int = 8, s
     gait, label = (load_shipped_gait(subject_number), "shipped gait") if gait is None else (gait, "given gait")
     period = float(sum(gait.duration.values()))
     loop = build_closed_loop(REFERENCE_SUBJECTS[subject_number], gait, controller, faults=faults,
-                             prosthesis_config=prosthesis_config, station_config=station_config)
+                             prosthesis_config=prosthesis_config, station_config=station_config,
+                             wearer_clock=wearer_clock, support=support)
     duration = (settle_cycles + cycles + MARGIN_PERIODS) * period
     progress(f"  subject {subject_number}, {LABELS[controller]}: simulating {duration:.2f} s "
              f"({settle_cycles} settling + {cycles} analysed cycles of {period:.3f} s)")
@@ -199,7 +212,7 @@ def run_case(subject_number: int, controller: str, gait=None, cycles: int = 8, s
     result = CaseResult(
         subject_number, controller, label, period, cycles, settle_cycles, walk, chosen, tracking, knee, ankle,
         knee_h, ankle_h, controller_ticks_not_ok(t_status, status[0], loop.prosthesis.period),
-        float(np.abs(walk.logs["prosthesis_torque"][1]).max()))
+        float(np.abs(walk.logs["prosthesis_torque"][1]).max()), condition_label(wearer_clock, support))
     progress(f"    {result.completed_cycles}/{cycles} cycles"
              + (f", FELL at t = {walk.sim_time:.2f} s: {walk.fall_reason}" if walk.fell else ", no fall")
              + f"; RMSE knee {knee:.4f}, ankle {ankle:.4f} rad; realtime factor {walk.realtime_factor:.2f}")
@@ -231,8 +244,11 @@ def table_markdown(cases: list[CaseResult]) -> str:
     subjects = sorted({c.subject for c in cases})
     by = {(c.subject, c.controller): c for c in cases}
     head = [f"Knee RMSE (rad), subject {s}" for s in subjects] + [f"Ankle RMSE (rad), subject {s}" for s in subjects]
-    lines = ["# Table I: tracking RMSE of 3 controllers for 2 subjects (simulation, paper §V)", "",
-             "| controller | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
+    lines = ["# Table I: tracking RMSE of 3 controllers for 2 subjects (simulation, paper §V)", ""]
+    conditions = sorted({c.condition for c in cases if c.condition})
+    if conditions:
+        lines += [f"**Diagnostic runs, not the paper's experiment:** {'; '.join(conditions)}.", ""]
+    lines += ["| controller | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
     for controller in [c for c in CONTROLLERS if any(k[1] == c for k in by)]:
         runs = [by.get((s, controller)) for s in subjects]
         cells = [_cell(r.knee_rmse_rad, r) if r else "" for r in runs] + [_cell(r.ankle_rmse_rad, r) if r else "" for r in runs]
@@ -256,23 +272,25 @@ def table_markdown(cases: list[CaseResult]) -> str:
 
 
 def table_csv(cases: list[CaseResult]) -> str:
-    """Table I as CSV: one row per controller (and the paper's reference row), columns
-    knee/ankle RMSE, completed cycles and fall time per subject (empty: none)."""
+    """Table I as CSV: one row per controller (and the paper's reference row), columns the
+    runs' condition ("paper", or the diagnostics, ``CaseResult.condition``), knee/ankle RMSE,
+    completed cycles and fall time per subject (empty: none)."""
     subjects = sorted({c.subject for c in cases})
     by = {(c.subject, c.controller): c for c in cases}
     fields = [f"{m}_subject{s}" for m in ("knee_rmse_rad", "ankle_rmse_rad", "cycles", "fall_time_s") for s in subjects]
     buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, ["controller", *fields], lineterminator="\n")
+    writer = csv.DictWriter(buffer, ["controller", "condition", *fields], lineterminator="\n")
     writer.writeheader()
     for controller in [c for c in CONTROLLERS if any(k[1] == c for k in by)]:
-        row = {"controller": controller}
+        row = {"controller": controller,
+               "condition": "; ".join(sorted({c.condition or "paper" for c in cases if c.controller == controller}))}
         for s in subjects:
             case = by.get((s, controller))
             if case:
                 record = case.row()
                 row |= {f"{m}_subject{s}": record[m] for m in ("knee_rmse_rad", "ankle_rmse_rad", "cycles", "fall_time_s")}
         writer.writerow(row)
-    writer.writerow({"controller": "sensor (paper, hardware)",
+    writer.writerow({"controller": "sensor (paper, hardware)", "condition": "paper",
                      **{f"knee_rmse_rad_subject{s}": PAPER_SENSOR_RMSE[s][0] for s in subjects if s in PAPER_SENSOR_RMSE},
                      **{f"ankle_rmse_rad_subject{s}": PAPER_SENSOR_RMSE[s][1] for s in subjects if s in PAPER_SENSOR_RMSE}})
     return buffer.getvalue()

@@ -74,7 +74,7 @@ def plot_phase_portraits(cases: list[CaseResult], out_dir: str | os.PathLike) ->
         for joint in (0, 1):
             _phase_panel(axes[joint, column], case, joint)
     fig.suptitle(f"Fig. 5: phase portraits of the prosthesis knee and ankle, subject {cases[0].subject}, "
-                 "over the analysed step cycles (simulation)", fontsize=11)
+                 f"over the analysed step cycles (simulation){_diagnostics(cases)}", fontsize=11)
     return _save(fig, Path(out_dir), f"fig5_phase_portraits_subject{cases[0].subject}", shared_legend=True)
 
 
@@ -132,8 +132,15 @@ def plot_forces(cases: list[CaseResult], out_dir: str | os.PathLike) -> list[Pat
                                   fontsize=9, pad=16)
         axes[-1, column].set_xlabel("time since the step's start, the prosthesis heel strike (s)")
     fig.suptitle("Fig. 6a: forces on the prosthesis during one step (simulation): the load-cell signal the "
-                 "force-sensing controller measures, and the ground force", fontsize=10)
+                 f"force-sensing controller measures, and the ground force{_diagnostics(cases)}", fontsize=10)
     return _save(fig, Path(out_dir), "fig6a_forces_one_step")
+
+
+def _diagnostics(cases: list[CaseResult]) -> str:
+    """A title's second line naming the diagnostics the runs used (``CaseResult.condition``); ""
+    for the paper's experiment."""
+    conditions = sorted({c.condition for c in cases if c.condition})
+    return f"\ndiagnostic runs, not the paper's experiment:\n{'; '.join(conditions)}" if conditions else ""
 
 
 def _force_panel(ax, case: CaseResult, spec, name: bool) -> None:
@@ -218,7 +225,7 @@ def plot_stride_means(cases: list[CaseResult], out_dir: str | os.PathLike) -> li
                     label=f"human data samples ({data.name})")
         axes[1, column].set_xlabel("stride (%), 0 % = prosthesis heel strike")
     fig.suptitle(f"Fig. 6b: mean prosthesis knee and ankle over the analysed step cycles, subject {cases[0].subject} "
-                 "(simulation)", fontsize=11)
+                 f"(simulation){_diagnostics(cases)}", fontsize=11)
     return _save(fig, Path(out_dir), f"fig6b_mean_tracking_subject{cases[0].subject}", shared_legend=True)
 
 

@@ -19,6 +19,7 @@ from hzd_drake.controllers.gait import controller_outputs, human_data_gait
 from hzd_drake.experiment import (
     Cycle,
     analysed_cycles,
+    condition_label,
     controller_ticks_not_ok,
     cycle_starts,
     human_prosthesis_angles,
@@ -29,6 +30,7 @@ from hzd_drake.experiment import (
 )
 from hzd_drake.experiment_figures import mean_and_sd, shown_cycles
 from hzd_drake.subject import REFERENCE_SUBJECTS
+from hzd_drake.support import SupportConfig
 
 SUBJECT = REFERENCE_SUBJECTS[1]
 SHORT_GAIT = human_data_gait(SUBJECT, hd.subject_data(1), stride_s=0.3)  # keeps the real runs ~0.3 s
@@ -191,6 +193,18 @@ class RealRun(unittest.TestCase):
         paper = next(line for line in text.splitlines() if "paper" in line and line.startswith("|"))
         self.assertEqual(paper.split("|")[2:6], [" 0.0228 ", " 0.0230 ", " 0.0179 ", " 0.0150 "])
         self.assertIn("test fall", text)
+
+    def test_a_diagnostic_run_says_so(self):
+        fell, walked = self.variants()
+        label = condition_label(wearer_clock=True, support=SupportConfig(bound=(50.0, 0.0, 0.0)))
+        self.assertEqual(label, "the wearer's clock as the prosthesis's phase, fore-aft support ≤ 50 N")
+        diagnostic = dataclasses.replace(walked, condition=label)
+        self.assertIn(f"**Diagnostic runs, not the paper's experiment:** {label}.", table_markdown([fell, diagnostic]))
+        self.assertNotIn("Diagnostic", table_markdown([fell, walked]))
+        self.assertEqual((fell.row()["condition"], diagnostic.row()["condition"]), ("paper", label))
+        rows = list(csv.DictReader(io.StringIO(table_csv([fell, diagnostic]))))
+        self.assertEqual([r["condition"] for r in rows], [f"paper; {label}", "paper"])
+        self.assertEqual(condition_label(), "")
 
     def test_csv_has_the_table_shape(self):
         fell, walked = self.variants()

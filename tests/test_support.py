@@ -103,10 +103,28 @@ def test_simulate_passes_the_bound_and_reports_the_support(capsys):
     assert (out["support_n"], out["support_rms_n"], out["support_peak_n"]) == (50.0, 31.0, 50.0)
 
 
+DIAGNOSED = {"simulate": "hzd_drake.closed_loop.build_closed_loop", "experiment": "hzd_drake.experiment.run_experiment"}
+"""The commands that take the diagnostics, and what each hands them to."""
+
+
+@pytest.mark.parametrize("command", DIAGNOSED)
+def test_the_diagnostics_reach_the_closed_loop(tmp_path, command):
+    out = ["--out", str(tmp_path / "results")] if command == "experiment" else []
+    for flags, expected in ((["--wearer-clock", "--support", "50"], (True, SupportConfig(bound=(50.0, 0.0, 0.0)))),
+                            ([], (False, None))):
+        with mock.patch(DIAGNOSED[command], side_effect=RuntimeError("stop")) as walk, \
+                pytest.raises(RuntimeError, match="stop"):
+            cli.main([command, *flags, *out])
+        assert (walk.call_args.kwargs["wearer_clock"], walk.call_args.kwargs["support"]) == expected
+
+
+@pytest.mark.parametrize("command", DIAGNOSED)
 @pytest.mark.parametrize("value", ["0", "-5", "nan", "x"])
-def test_simulate_refuses_a_bad_bound(capsys, value):
-    with mock.patch("hzd_drake.closed_loop.build_closed_loop") as build, pytest.raises(SystemExit) as exit_:
-        cli.main(["simulate", "--support", value])
+def test_a_bad_bound_is_refused_before_any_work(capsys, tmp_path, command, value):
+    with mock.patch(DIAGNOSED[command]) as walk, pytest.raises(SystemExit) as exit_:
+        cli.main([command, "--support", value, "--out", str(tmp_path / "results")] if command == "experiment"
+                 else [command, "--support", value])
     assert exit_.value.code == 2
     assert "--support" in capsys.readouterr().err
-    build.assert_not_called()
+    walk.assert_not_called()
+    assert list(tmp_path.iterdir()) == []
