@@ -41,6 +41,20 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def _support_bounds(text: str) -> tuple[float, float]:
+    """argparse type of ``--support``: "FX[,FZ]", the fore-aft bound > 0 and the vertical one ≥ 0
+    (default 0: off), newtons."""
+    parts = text.split(",")
+    try:
+        values = [float(part) for part in parts]
+    except ValueError:
+        values = []
+    if not (len(values) in (1, 2) and all(math.isfinite(v) for v in values) and values[0] > 0
+            and (len(values) == 1 or values[1] >= 0)):
+        raise argparse.ArgumentTypeError(f"must be FX[,FZ] newtons, FX > 0 and FZ ≥ 0, got {text!r}")
+    return values[0], values[1] if len(values) == 2 else 0.0
+
+
 def _fault(text: str):
     """argparse type: a fault ``NAME[=VALUE]`` (``faults.parse_fault``)."""
     from hzd_drake.faults import parse_fault
@@ -139,7 +153,8 @@ def cmd_experiment(args) -> None:
     controllers in closed loop, Table I and Figs. 5–6 (``hzd_drake.experiment``)."""
     from hzd_drake import human_data as hd
     from hzd_drake.describe import describe
-    from hzd_drake.experiment import condition_label, run_experiment, table_markdown
+    from hzd_drake.closed_loop import condition_label
+    from hzd_drake.experiment import run_experiment, table_markdown
     from hzd_drake.figures import joint_rmse, plot_gait
     from hzd_drake.gait import load_shipped_gait
     from hzd_drake.render import render_standing
@@ -186,10 +201,11 @@ def cmd_experiment(args) -> None:
 
 
 def _support(args):
-    """``--support N``: the fore-aft handrail bounded at N newtons (``support.SupportConfig``), or None."""
+    """``--support FX[,FZ]``: the handrail bounded at FX newtons fore-aft and FZ vertically
+    (``support.SupportConfig``), or None."""
     from hzd_drake.support import SupportConfig
 
-    return SupportConfig(bound=(args.support, 0.0, 0.0)) if args.support else None
+    return SupportConfig(bound=(*args.support, 0.0)) if args.support else None
 
 
 def _add_diagnostic_arguments(p, phase=None) -> None:
@@ -197,9 +213,9 @@ def _add_diagnostic_arguments(p, phase=None) -> None:
     change from the paper's experiment to tell the wearer model's share of a fall."""
     (phase or p).add_argument("--wearer-clock", action="store_true",
                               help="diagnostic: give the prosthesis the gait's domain on the wearer's clock (an oracle)")
-    p.add_argument("--support", type=_positive_float, metavar="N",
-                   help="diagnostic: a fore-aft handrail toward the gait on the wearer's clock, "
-                        "at most N newtons (hzd_drake.support)")
+    p.add_argument("--support", type=_support_bounds, metavar="FX[,FZ]",
+                   help="diagnostic: a handrail toward the gait on the wearer's clock, at most FX newtons "
+                        "fore-aft and FZ (default 0) vertically (hzd_drake.support)")
 
 
 def _data_set_number(subject: Subject) -> int:
@@ -285,7 +301,7 @@ def _gait_for(args, subject: Subject):
 def cmd_simulate(args) -> None:
     """One closed-loop walk (DESIGN §6): station, sensors, trackers, prosthesis and human
     controllers, optionally through the LCM hardware stub."""
-    from hzd_drake.closed_loop import build_closed_loop, gait_state, simulate
+    from hzd_drake.closed_loop import build_closed_loop, condition_label, gait_state, simulate
 
     subject = subject_from_args(args)
     configs = _configs(args)
@@ -304,7 +320,8 @@ def cmd_simulate(args) -> None:
     print(f"{subject.name}: {args.controller} controller, {args.steps} steps ({duration:.2f} s)"
           + (" through the LCM hardware stub" if args.hardware_stub else "")
           + "".join(f", fault {fault}" for fault in args.fault)
-          + (f", fore-aft support ≤ {args.support:g} N" if args.support else "") + _config_note(args), flush=True)
+          + (f" (DIAGNOSTIC: {condition})" if (condition := condition_label(args.wearer_clock, _support(args))) else "")
+          + _config_note(args), flush=True)
     if meshcat is not None:
         meshcat.StartRecording()
     result = simulate(loop, duration, initial_state=gait_state(loop.model, gait))
@@ -319,15 +336,17 @@ def cmd_simulate(args) -> None:
            "fall_reason": summary["fall_reason"], "knee_rmse_rad": summary["knee_rmse_rad"],
            "ankle_rmse_rad": summary["ankle_rmse_rad"], "realtime_factor": summary["realtime_factor"],
            "qp_failures": summary["qp_failures"], "sim_time_s": summary["sim_time"],
-           "faults": [str(fault) for fault in args.fault], **_config_sources(args), "support_n": args.support}
+           "faults": [str(fault) for fault in args.fault], **_config_sources(args),
+           "support_n": list(args.support) if args.support else None}
     lines = [f"simulated {summary['sim_time']:.2f} s: {summary['steps_completed']} steps, "
              + (f"FELL ({summary['fall_reason']})" if summary["fell"] else "no fall"),
              f"knee RMSE {summary['knee_rmse_rad']:.4f} rad, ankle RMSE {summary['ankle_rmse_rad']:.4f} rad, "
              f"realtime factor {summary['realtime_factor']:.2f}"]
     if "support" in result.extra:
-        rms, peak = (result.extra["support"][key][0] for key in ("rms", "peak"))
+        rms, peak = (result.extra["support"][key][:2] for key in ("rms", "peak"))
         out.update(support_rms_n=rms, support_peak_n=peak)
-        lines.append(f"fore-aft support: rms {rms:.1f} N, peak {peak:.1f} N")
+        lines.append(f"support: rms {rms[0]:.1f} N fore-aft, {rms[1]:.1f} N vertical; "
+                     f"peak {peak[0]:.1f} N, {peak[1]:.1f} N")
     _print_result(args, out, lines)
 
 

@@ -240,6 +240,16 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
                       tuple(wiring.setup))
 
 
+def condition_label(wearer_clock: bool = False, support=None) -> str:
+    """What the diagnostics of ``build_closed_loop`` change from the paper's experiment, in words;
+    "" when nothing."""
+    parts = ["the wearer's clock as the prosthesis's phase"] if wearer_clock else []
+    if support is not None:
+        parts += [f"{axis} support ≤ {bound:g} {unit}" for axis, bound, unit in
+                  zip(("fore-aft", "vertical", "pitch"), support.bound, ("N", "N", "N·m")) if bound > 0]
+    return ", ".join(parts)
+
+
 def _add_support(builder, station, human, model: Model, gait, config: SupportConfig) -> BaseSupport:
     """The handrail on the station's state and the wearer's clock (``build_closed_loop``)."""
     if not human.HasOutputPort(GAIT_TIME):

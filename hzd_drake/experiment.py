@@ -23,7 +23,8 @@ import numpy as np
 from hzd_drake import human_data as hd
 from hzd_drake import ports
 from hzd_drake.atomic import write_text
-from hzd_drake.closed_loop import PROSTHESIS_JOINTS, WalkResult, build_closed_loop, prosthesis_errors, simulate, windowed_rmse
+from hzd_drake.closed_loop import (PROSTHESIS_JOINTS, WalkResult, build_closed_loop, condition_label, prosthesis_errors,
+                                   simulate, windowed_rmse)
 from hzd_drake.controllers.safety import Status
 from hzd_drake.gait import load_shipped_gait
 from hzd_drake.subject import REFERENCE_SUBJECTS
@@ -154,6 +155,11 @@ class CaseResult:
             return ""
         return f"fell at t = {self.walk.sim_time:.2f} s" + ("" if self.cycles else ", before the analysed cycles")
 
+    def _support(self) -> dict:
+        """The handrail's RMS force per axis over the whole run (N; None without one)."""
+        rms = self.walk.extra.get("support", {}).get("rms", [None, None])
+        return {"support_rms_x_n": rms[0], "support_rms_z_n": rms[1]}
+
     def row(self) -> dict:
         """The run as one flat record (runs.csv, ``hzd-drake experiment --json``); None for a value
         that does not exist (NaN RMSE, no fall time)."""
@@ -167,16 +173,9 @@ class CaseResult:
             "run_ankle_rmse_rad": self.walk.ankle_rmse_rad, "qp_fallbacks": self.qp_fallbacks,
             "peak_torque_nm": self.peak_torque_nm, "sim_time_s": self.walk.sim_time,
             "realtime_factor": self.walk.realtime_factor, "condition": self.condition or "paper",
+            **self._support(),
         }
         return {k: None if isinstance(v, float) and not math.isfinite(v) else v for k, v in record.items()}
-
-
-def condition_label(wearer_clock: bool = False, support=None) -> str:
-    """What the diagnostics of ``build_closed_loop`` change from the paper's experiment, in words;
-    "" when nothing."""
-    parts = (["the wearer's clock as the prosthesis's phase"] if wearer_clock else []) + (
-        [f"fore-aft support ≤ {support.bound[0]:g} N"] if support is not None else [])
-    return ", ".join(parts)
 
 
 def run_case(subject_number: int, controller: str, gait=None, cycles: int = 8, settle_cycles: int = 1,

@@ -10,7 +10,10 @@ toward the gait's base trajectory at the wearer's gait clock τ (the impedance h
 wearer could do for the walker's balance and pace: a person's hips and sound leg act through the
 ground, this acts on the trunk directly. So it answers one question the fall times cannot: how
 much help does the wearer model need before a given prosthesis controller walks? A bound of 50 N
-fore-aft is a light touch on a handrail (~8 % of body weight).
+fore-aft is a light touch on a handrail (~6–8 % of body weight). Measured (findings §6): with
+≤ 50 N fore-aft the paper's force-sensing QP walks both subjects on the wearer's clock; with
+≤ 100 N fore-aft and vertical and the stiff gains of ``examples/`` it tracks at the paper's
+hardware RMSE. On the device's own phase no controller walks, whatever the support.
 
 Written on the base's generalized coordinates, f is sign-safe: whatever the planar joint's axis
 convention, each component opposes its own coordinate's deviation. It is an external force, so
@@ -34,10 +37,11 @@ from hzd_drake.ports import SUPPORT_FORCE
 class SupportConfig:
     """Per base coordinate (x, z, pitch): stiffness (N/m, N/m, N·m/rad), damping (N·s/m,
     N·s/m, N·m·s/rad) and bound (N, N, N·m; 0 switches that axis off). The default is the
-    fore-aft handrail of the findings: 2000 N/m, 400 N·s/m, at most 50 N."""
+    fore-aft handrail of the findings, at most 50 N; a vertical bound > 0 adds their vertical
+    spring (5000 N/m, 500 N·s/m), a pitch bound their 500 N·m/rad, 50 N·m·s/rad."""
 
-    stiffness: tuple[float, float, float] = (2000.0, 0.0, 0.0)
-    damping: tuple[float, float, float] = (400.0, 0.0, 0.0)
+    stiffness: tuple[float, float, float] = (2000.0, 5000.0, 500.0)
+    damping: tuple[float, float, float] = (400.0, 500.0, 50.0)
     bound: tuple[float, float, float] = (50.0, 0.0, 0.0)
 
     def __post_init__(self):

@@ -14,12 +14,11 @@ import numpy as np
 from hzd_drake import human_data as hd
 from hzd_drake import ports
 from hzd_drake.bezier import Bezier
-from hzd_drake.closed_loop import build_closed_loop, prosthesis_errors, simulate, windowed_rmse
+from hzd_drake.closed_loop import build_closed_loop, condition_label, prosthesis_errors, simulate, windowed_rmse
 from hzd_drake.controllers.gait import controller_outputs, human_data_gait
 from hzd_drake.experiment import (
     Cycle,
     analysed_cycles,
-    condition_label,
     controller_ticks_not_ok,
     cycle_starts,
     human_prosthesis_angles,
@@ -202,9 +201,15 @@ class RealRun(unittest.TestCase):
         self.assertIn(f"**Diagnostic runs, not the paper's experiment:** {label}.", table_markdown([fell, diagnostic]))
         self.assertNotIn("Diagnostic", table_markdown([fell, walked]))
         self.assertEqual((fell.row()["condition"], diagnostic.row()["condition"]), ("paper", label))
+        supported = dataclasses.replace(diagnostic, walk=dataclasses.replace(
+            diagnostic.walk, extra={"support": {"rms": [31.0, 12.0, 0.0], "peak": [50.0, 50.0, 0.0]}}))
+        self.assertEqual([supported.row()[k] for k in ("support_rms_x_n", "support_rms_z_n")], [31.0, 12.0])
+        self.assertEqual([fell.row()[k] for k in ("support_rms_x_n", "support_rms_z_n")], [None, None])
         rows = list(csv.DictReader(io.StringIO(table_csv([fell, diagnostic]))))
         self.assertEqual([r["condition"] for r in rows], [f"paper; {label}", "paper"])
         self.assertEqual(condition_label(), "")
+        self.assertEqual(condition_label(support=SupportConfig(bound=(100.0, 80.0, 0.0))),
+                         "fore-aft support ≤ 100 N, vertical support ≤ 80 N")
 
     def test_csv_has_the_table_shape(self):
         fell, walked = self.variants()

@@ -1,15 +1,18 @@
 """The handrail diagnostic (``hzd_drake.support``): its force law, and that the closed loop applies
 exactly the force it logs, as an external force on the walker."""
 
+import dataclasses
 import json
 import unittest
+from pathlib import Path
 from unittest import mock
 
 import numpy as np
 import pytest
 
-from hzd_drake import cli, ports
+from hzd_drake import cli, ports, sensors
 from hzd_drake.closed_loop import build_closed_loop, simulate
+from hzd_drake.controllers import config as controller_config
 from hzd_drake.controllers.impedance_human import GaitReference
 from hzd_drake.gait import load_shipped_gait
 from hzd_drake.model import Model
@@ -100,7 +103,7 @@ def test_simulate_passes_the_bound_and_reports_the_support(capsys):
         assert cli.main(["simulate", "--subject", "1", "--support", "50", "--json"]) in (0, None)
     assert build.call_args.kwargs["support"] == SupportConfig(bound=(50.0, 0.0, 0.0))
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert (out["support_n"], out["support_rms_n"], out["support_peak_n"]) == (50.0, 31.0, 50.0)
+    assert (out["support_n"], out["support_rms_n"], out["support_peak_n"]) == ([50.0, 0.0], [31.0, 0.0], [50.0, 0.0])
 
 
 DIAGNOSED = {"simulate": "hzd_drake.closed_loop.build_closed_loop", "experiment": "hzd_drake.experiment.run_experiment"}
@@ -111,6 +114,7 @@ DIAGNOSED = {"simulate": "hzd_drake.closed_loop.build_closed_loop", "experiment"
 def test_the_diagnostics_reach_the_closed_loop(tmp_path, command):
     out = ["--out", str(tmp_path / "results")] if command == "experiment" else []
     for flags, expected in ((["--wearer-clock", "--support", "50"], (True, SupportConfig(bound=(50.0, 0.0, 0.0)))),
+                            (["--support", "100,80"], (False, SupportConfig(bound=(100.0, 80.0, 0.0)))),
                             ([], (False, None))):
         with mock.patch(DIAGNOSED[command], side_effect=RuntimeError("stop")) as walk, \
                 pytest.raises(RuntimeError, match="stop"):
@@ -119,7 +123,7 @@ def test_the_diagnostics_reach_the_closed_loop(tmp_path, command):
 
 
 @pytest.mark.parametrize("command", DIAGNOSED)
-@pytest.mark.parametrize("value", ["0", "-5", "nan", "x"])
+@pytest.mark.parametrize("value", ["0", "-5", "nan", "x", "50,-1", "50,inf", "1,2,3", "50,"])
 def test_a_bad_bound_is_refused_before_any_work(capsys, tmp_path, command, value):
     with mock.patch(DIAGNOSED[command]) as walk, pytest.raises(SystemExit) as exit_:
         cli.main([command, "--support", value, "--out", str(tmp_path / "results")] if command == "experiment"
@@ -128,3 +132,18 @@ def test_a_bad_bound_is_refused_before_any_work(capsys, tmp_path, command, value
     assert "--support" in capsys.readouterr().err
     walk.assert_not_called()
     assert list(tmp_path.iterdir()) == []
+
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def test_the_example_configs_load_and_change_only_what_they_say():
+    """examples/ holds the edited configs the findings' diagnostic runs use; the strict loaders
+    read them, so a key added to the shipped files without them fails here."""
+    shipped, stiff = controller_config.load_config(), controller_config.load_config(EXAMPLES / "stiff_controller.yaml")
+    assert (stiff.k_p, stiff.k_d) == (1500.0, 100.0)
+    assert dataclasses.replace(stiff, k_p=shipped.k_p, k_d=shipped.k_d) == shipped
+    shipped, unaveraged = sensors.load_config(), sensors.load_config(EXAMPLES / "unaveraged_insole.yaml")
+    assert unaveraged.insole.average_scans == 1
+    assert dataclasses.replace(unaveraged, insole=shipped.insole) == shipped
+    assert dataclasses.replace(unaveraged.insole, average_scans=shipped.insole.average_scans) == shipped.insole
