@@ -355,6 +355,7 @@ def cmd_robustness(args) -> None:
     ``--quick`` is the smoke-test campaign, the other options override the campaign's lists."""
     from dataclasses import replace
 
+    from hzd_drake.closed_loop import condition_label
     from hzd_drake.robustness import QUICK, Campaign, run_campaign, table_markdown, write_tables
 
     configs = _configs(args)
@@ -363,11 +364,12 @@ def cmd_robustness(args) -> None:
     campaign = replace(QUICK if args.quick else Campaign(),
                        **{key: tuple(value) if isinstance(value, list) else value
                           for key, value in chosen.items() if value})
-    runs = run_campaign(campaign, progress=lambda line: print(line, flush=True), **configs)
+    diagnostics = {"wearer_clock": args.wearer_clock, "support": _support(args)}
+    runs = run_campaign(campaign, progress=lambda line: print(line, flush=True), **configs, **diagnostics)
     files = write_tables(runs, out)
     lines = table_markdown(runs).splitlines() + [f"wrote {', '.join(map(str, files))}"]
     _print_result(args, {"rows": [run.row() for run in runs], "files": [str(f) for f in files],
-                         **_config_sources(args)}, lines)
+                         **_config_sources(args), "condition": condition_label(**diagnostics) or "paper"}, lines)
 
 
 def _total_iterations(stages) -> int | None:
@@ -528,6 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a reference subject to run (repeatable; default: both)")
     p.add_argument("--quick", action="store_true",
                    help="smoke test: subject 1, sensor controller, 3 faults, 1 cycle (plus the baseline)")
+    _add_diagnostic_arguments(p)
     _add_config_arguments(p)
     return parser
 

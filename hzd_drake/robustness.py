@@ -68,7 +68,8 @@ class Run:
 
 def run_campaign(campaign: Campaign, progress=print, **configs) -> list[Run]:
     """Every run of ``campaign`` (module docstring), the baseline first in each subject × controller;
-    ``configs``: :func:`experiment.run_case`'s ``prosthesis_config`` and ``station_config``."""
+    ``configs``: :func:`experiment.run_case`'s ``prosthesis_config``, ``station_config`` and its
+    diagnostics ``wearer_clock`` and ``support``."""
     start, runs = time.perf_counter(), []
     total = len(campaign.subjects) * len(campaign.controllers) * (1 + len(campaign.faults))
     for subject in campaign.subjects:
@@ -106,6 +107,9 @@ def table_markdown(runs: list[Run]) -> str:
     lines = ["# Robustness: faults × controllers × subjects (simulation, issue 8)", "",
              f"{sum(r['fell'] for r in rows)} of {len(rows)} runs fell; without a fault "
              f"{sum(r['fell'] for r in baseline)} of {len(baseline)}. Each run is listed; none is averaged.", ""]
+    conditions = sorted({r["condition"] for r in rows if r["condition"] != "paper"})
+    if conditions:
+        lines += [f"**Diagnostic runs, not the paper's conditions:** {'; '.join(conditions)}.", ""]
     if baseline and all(r["fell"] for r in baseline):
         lines += ["Every baseline run fell too: a fault is seen only for as long as its run lasted.", ""]
     lines += ["Fallback ticks: controller ticks whose status was not OK (QP failed or a sensor rejected: PD or "

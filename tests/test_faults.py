@@ -5,6 +5,7 @@ parse errors name the fault, and the quick campaign writes both tables with boun
 torques — whether or not the walker falls."""
 
 import contextlib
+import dataclasses
 import csv
 import io
 import json
@@ -307,6 +308,11 @@ class QuickCampaign(unittest.TestCase):
             self.assertLessEqual(row["peak_torque_nm"], row["torque_bound_nm"])
             self.assertIn(row["fault"], markdown)
         self.assertIn(f"{sum(r['fell'] for r in rows)} of {len(rows)} runs fell", markdown)
+        self.assertEqual({r["condition"] for r in rows}, {"paper"})
+        self.assertNotIn("Diagnostic", markdown)
+        diagnosed = [dataclasses.replace(r, case=dataclasses.replace(r.case, condition="the wearer's clock")) for r in runs]
+        self.assertIn("**Diagnostic runs, not the paper's conditions:** the wearer's clock.",
+                      robustness.table_markdown(diagnosed))
         self.assertEqual(len(runs), 4)
         for run in runs:  # from the logs: finite and within the controller's bound on each joint
             torque = run.case.walk.logs["prosthesis_torque"][1]

@@ -106,13 +106,14 @@ def test_simulate_passes_the_bound_and_reports_the_support(capsys):
     assert (out["support_n"], out["support_rms_n"], out["support_peak_n"]) == ([50.0, 0.0], [31.0, 0.0], [50.0, 0.0])
 
 
-DIAGNOSED = {"simulate": "hzd_drake.closed_loop.build_closed_loop", "experiment": "hzd_drake.experiment.run_experiment"}
+DIAGNOSED = {"simulate": "hzd_drake.closed_loop.build_closed_loop", "experiment": "hzd_drake.experiment.run_experiment",
+             "robustness": "hzd_drake.robustness.run_campaign"}
 """The commands that take the diagnostics, and what each hands them to."""
 
 
 @pytest.mark.parametrize("command", DIAGNOSED)
 def test_the_diagnostics_reach_the_closed_loop(tmp_path, command):
-    out = ["--out", str(tmp_path / "results")] if command == "experiment" else []
+    out = ["--out", str(tmp_path / "results")] if command != "simulate" else []
     for flags, expected in ((["--wearer-clock", "--support", "50"], (True, SupportConfig(bound=(50.0, 0.0, 0.0)))),
                             (["--support", "100,80"], (False, SupportConfig(bound=(100.0, 80.0, 0.0)))),
                             ([], (False, None))):
@@ -126,7 +127,7 @@ def test_the_diagnostics_reach_the_closed_loop(tmp_path, command):
 @pytest.mark.parametrize("value", ["0", "-5", "nan", "x", "50,-1", "50,inf", "1,2,3", "50,"])
 def test_a_bad_bound_is_refused_before_any_work(capsys, tmp_path, command, value):
     with mock.patch(DIAGNOSED[command]) as walk, pytest.raises(SystemExit) as exit_:
-        cli.main([command, "--support", value, "--out", str(tmp_path / "results")] if command == "experiment"
+        cli.main([command, "--support", value, "--out", str(tmp_path / "results")] if command != "simulate"
                  else [command, "--support", value])
     assert exit_.value.code == 2
     assert "--support" in capsys.readouterr().err
