@@ -152,8 +152,8 @@ def cmd_experiment(args) -> None:
     gaits, described and drawn; then the experiment of paper §V — both subjects × three
     controllers in closed loop, Table I and Figs. 5–6 (``hzd_drake.experiment``)."""
     from hzd_drake import human_data as hd
-    from hzd_drake.describe import describe
     from hzd_drake.closed_loop import condition_label
+    from hzd_drake.describe import describe
     from hzd_drake.experiment import run_experiment, table_markdown
     from hzd_drake.figures import joint_rmse, plot_gait
     from hzd_drake.gait import load_shipped_gait
@@ -186,7 +186,7 @@ def cmd_experiment(args) -> None:
     lines = [f"  {s['subject']['name']}: {s['total_mass_kg']:.2f} kg, lift {100 * s['dimensions_m']['shoe_lift_m']:.1f} cm"
              for s in subjects]
     cycles = args.cycles or (1 if args.quick else 8)  # --cycles wins over --quick
-    diagnostics = {"wearer_clock": args.wearer_clock, "support": _support(args)}
+    diagnostics = _diagnostics(args)
     condition = condition_label(**diagnostics)
     print(f"[{time.perf_counter() - start:5.1f} s] experiment: {cycles} analysed step cycle(s) per run"
           + (f"; DIAGNOSTIC: {condition}" if condition else "") + _config_note(args), flush=True)
@@ -200,12 +200,13 @@ def cmd_experiment(args) -> None:
                          "table": experiment.rows(), **_config_sources(args), "condition": condition or "paper"}, lines)
 
 
-def _support(args):
-    """``--support FX[,FZ]``: the handrail bounded at FX newtons fore-aft and FZ vertically
-    (``support.SupportConfig``), or None."""
+def _diagnostics(args) -> dict:
+    """``build_closed_loop``'s diagnostics from ``--wearer-clock`` and ``--support FX[,FZ]`` (the
+    handrail bounded at FX newtons fore-aft and FZ vertically, ``support.SupportConfig``)."""
     from hzd_drake.support import SupportConfig
 
-    return SupportConfig(bound=(*args.support, 0.0)) if args.support else None
+    support = SupportConfig(bound=(*args.support, 0.0)) if args.support else None
+    return {"wearer_clock": args.wearer_clock, "support": support}
 
 
 def _add_diagnostic_arguments(p, phase=None) -> None:
@@ -313,14 +314,14 @@ def cmd_simulate(args) -> None:
         from pydrake.geometry import Meshcat
 
         meshcat = Meshcat()
+    diagnostics = _diagnostics(args)
     loop = build_closed_loop(subject, gait, args.controller, meshcat=meshcat, hardware_stub=args.hardware_stub,
-                             faults=args.fault, true_domain=args.true_domain, wearer_clock=args.wearer_clock,
-                             support=_support(args), **configs)
+                             faults=args.fault, true_domain=args.true_domain, **diagnostics, **configs)
     duration = args.steps * gait.period
     print(f"{subject.name}: {args.controller} controller, {args.steps} steps ({duration:.2f} s)"
           + (" through the LCM hardware stub" if args.hardware_stub else "")
           + "".join(f", fault {fault}" for fault in args.fault)
-          + (f" (DIAGNOSTIC: {condition})" if (condition := condition_label(args.wearer_clock, _support(args))) else "")
+          + (f" (DIAGNOSTIC: {condition})" if (condition := condition_label(**diagnostics)) else "")
           + _config_note(args), flush=True)
     if meshcat is not None:
         meshcat.StartRecording()
@@ -364,7 +365,7 @@ def cmd_robustness(args) -> None:
     campaign = replace(QUICK if args.quick else Campaign(),
                        **{key: tuple(value) if isinstance(value, list) else value
                           for key, value in chosen.items() if value})
-    diagnostics = {"wearer_clock": args.wearer_clock, "support": _support(args)}
+    diagnostics = _diagnostics(args)
     runs = run_campaign(campaign, progress=lambda line: print(line, flush=True), **configs, **diagnostics)
     files = write_tables(runs, out)
     lines = table_markdown(runs).splitlines() + [f"wrote {', '.join(map(str, files))}"]

@@ -193,7 +193,7 @@ def make_station(subject: Subject, config: StationConfig | None = None, *, time_
         builder.ExportOutput(select.get_output_port(), ports.STATE)
     builder.ExportOutput(contacts.get_output_port(), CONTACT_FORCES)
     if support:
-        _add_support_input(builder, model, rows)
+        _add_support_input(builder, model)
     if meshcat is not None:
         from pydrake.geometry import MeshcatVisualizer
 
@@ -203,13 +203,13 @@ def make_station(subject: Subject, config: StationConfig | None = None, *, time_
     return Station(diagram, model, config, rows)
 
 
-def _add_support_input(builder: DiagramBuilder, model: Model, rows: np.ndarray) -> None:
-    """Export ``support_force`` onto the plant's applied generalized force: the full model's
-    base coordinates, at their plant rows (a compliant socket adds coordinates)."""
+def _add_support_input(builder: DiagramBuilder, model: Model) -> None:
+    """Export ``support_force`` onto the plant's applied generalized force, on the base
+    coordinates (velocity index = position index on this planar model)."""
     plant = model.plant
     to_plant = np.zeros((plant.num_velocities(), len(ports.SUPPORT_COORDINATES)))
     for j, name in enumerate(ports.SUPPORT_COORDINATES):
-        to_plant[rows[model.index(name)], j] = 1.0
+        to_plant[model.index(name), j] = 1.0
     gain = builder.AddNamedSystem("support_input", MatrixGain(to_plant))
     builder.Connect(gain.get_output_port(), plant.get_applied_generalized_force_input_port())
     builder.ExportInput(gain.get_input_port(), ports.SUPPORT_FORCE)
