@@ -10,7 +10,7 @@ toward the gait's base trajectory at the wearer's gait clock τ (the impedance h
 wearer could do for the walker's balance and pace: a person's hips and sound leg act through the
 ground, this acts on the trunk directly. So it answers one question the fall times cannot: how
 much help does the wearer model need before a given prosthesis controller walks? A bound of 50 N
-fore-aft is a light touch on a handrail (~6–8 % of body weight). Measured (findings §6): with
+fore-aft is a light touch on a handrail (~6–7 % of body weight). Measured (findings §6): with
 ≤ 50 N fore-aft the paper's force-sensing QP walks both subjects on the wearer's clock; with
 ≤ 100 N fore-aft and vertical and the stiff gains of ``examples/`` it tracks at the paper's
 hardware RMSE. On the device's own phase no controller walks, whatever the support.
