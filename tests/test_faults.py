@@ -40,6 +40,7 @@ from hzd_drake.gait import load_shipped_gait
 from hzd_drake.sensors import load_config
 from hzd_drake.station import make_station
 from hzd_drake.subject import REFERENCE_SUBJECTS
+from momentum import external_impulse
 
 H, TICK = 0.001, 1.0 / 111.0  # plant step, controller period
 SIZES = {ports.ENCODERS: 4, ports.IMU: 4, ports.LOAD_CELL: 3, ports.INSOLE: 2, ports.DOMAIN: 1}
@@ -86,13 +87,6 @@ def logged(faults, duration=0.4) -> dict:
 
 
 NOMINAL = logged(())
-
-
-def com_velocity(model, x) -> float:
-    """Forward velocity of the centre of mass at the plant state ``x``."""
-    context = model.plant.CreateDefaultContext()
-    model.plant.SetPositionsAndVelocities(context, x)
-    return model.plant.CalcCenterOfMassTranslationalVelocityInWorld(context)[0]
 
 
 class SignalFaults(unittest.TestCase):
@@ -232,20 +226,16 @@ class PlantFaults(unittest.TestCase):
             np.testing.assert_allclose(plant.GetVelocities(context)[3:], [v, 0.0, 0.0], atol=1e-12, err_msg=f"t = {t}")
 
     def test_push_in_the_closed_loop_adds_its_impulse_to_the_momentum(self):
-        """M Δv_com − ∫ Σ f_x,ground dt is the impulse of the external forces: 0 without the push,
-        F·d with it; the runs agree before it. The contact forces are logged per plant step, sample
-        k holding the step that ends at t_k, so samples k0+1 … k1 are what acted from x(t_k0) to
-        x(t_k1). (Summed one sample early, the balance misses by 0.11 N·s.)"""
+        """M Δv_com − ∫ Σ f_x,ground dt is the impulse of the external forces
+        (``momentum.external_impulse``): 0 without the push, F·d with it; the runs agree before it.
+        (Summed one sample early, the balance misses by 0.11 N·s.)"""
         gait, force, duration = load_shipped_gait(1), 200.0, 0.1
         residual, states = [], []
         for faults in ((), (Fault("push", (force, duration), onset_s=ONSET),)):
             loop = build_closed_loop(REFERENCE_SUBJECTS[1], gait, "pd", faults=faults)
             logs = simulate(loop, 0.3).logs
+            residual.append(external_impulse(loop, logs, ONSET / 2, ONSET + 1.5 * duration)[0])
             t, x = logs["state"]
-            k0, k1 = np.searchsorted(t, [ONSET / 2, ONSET + 1.5 * duration])
-            ground = logs["contact_forces"][1][0::2].sum(axis=0)[k0 + 1:k1 + 1].sum() * H
-            model = loop.station.model
-            residual.append(model.total_mass() * (com_velocity(model, x[:, k1]) - com_velocity(model, x[:, k0])) - ground)
             states.append(x[:, t < ONSET])
         np.testing.assert_array_equal(states[0], states[1])
         self.assertLess(abs(residual[0]), 0.01)

@@ -18,12 +18,7 @@ from hzd_drake.gait import load_shipped_gait
 from hzd_drake.model import Model
 from hzd_drake.subject import REFERENCE_SUBJECTS
 from hzd_drake.support import BaseSupport, SupportConfig
-
-
-def com_velocity(model, x) -> float:
-    context = model.plant.CreateDefaultContext()
-    model.plant.SetPositionsAndVelocities(context, x)
-    return model.plant.CalcCenterOfMassTranslationalVelocityInWorld(context)[0]
+from momentum import external_impulse
 
 
 class ForceLaw(unittest.TestCase):
@@ -67,22 +62,17 @@ class ForceLaw(unittest.TestCase):
 
 class InTheClosedLoop(unittest.TestCase):
     def test_the_logged_support_is_the_external_impulse_of_the_momentum_balance(self):
-        """M Δv_com − ∫ Σ f_x,ground dt = ∫ f_x,support dt. The support's sample k is computed from
-        x(t_k) and acts over the next step, so samples k0 … k1−1 acted from x(t_k0) to x(t_k1);
-        the ground's sample k holds the step that ends at t_k (``closed_loop.LOGGED``)."""
+        """M Δv_com − ∫ Σ f_x,ground dt (``momentum.external_impulse``) = ∫ f_x,support dt. The
+        support's sample k is computed from x(t_k) and acts over the next step, so samples
+        k0 … k1−1 acted from x(t_k0) to x(t_k1)."""
         gait = load_shipped_gait(1)
         loop = build_closed_loop(REFERENCE_SUBJECTS[1], gait, "pd",
                                  support=SupportConfig((2000.0, 0.0, 0.0), (400.0, 0.0, 0.0), (200.0, 0.0, 0.0)))
         logs = simulate(loop, 0.3).logs
-        t, x = logs["state"]
-        h = loop.station.model.plant.time_step()
-        k0, k1 = np.searchsorted(t, [0.05, 0.25])
-        ground = logs["contact_forces"][1][0::2].sum(axis=0)[k0 + 1:k1 + 1].sum() * h
-        support = logs[ports.SUPPORT_FORCE][1][0, k0:k1].sum() * h
-        model = loop.station.model
-        momentum = model.total_mass() * (com_velocity(model, x[:, k1]) - com_velocity(model, x[:, k0]))
+        external, k0, k1 = external_impulse(loop, logs, 0.05, 0.25)
+        support = logs[ports.SUPPORT_FORCE][1][0, k0:k1].sum() * loop.station.model.plant.time_step()
         self.assertGreater(abs(support), 1.0)  # N·s: the support acted
-        self.assertLess(abs(momentum - ground - support), 0.01)
+        self.assertLess(abs(external - support), 0.01)
         np.testing.assert_array_equal(logs[ports.SUPPORT_FORCE][1][1:], 0.0)  # z and pitch are off
 
     def test_needs_the_wearers_clock_and_the_simulated_plant(self):
