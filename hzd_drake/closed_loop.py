@@ -25,7 +25,7 @@ then projected onto J_h q̇ = 0.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pydrake.lcm import DrakeLcm
@@ -44,6 +44,7 @@ from hzd_drake.controllers.safety import Status
 from hzd_drake.domain_dynamics import constrained_velocity, constraint_jacobian, constraint_rows
 from hzd_drake.domain_tracker import TRUE_DOMAIN
 from hzd_drake.faults import Wiring, insert_faults
+from hzd_drake.gait import Gait as OptimizedGait
 from hzd_drake.hardware import make_device_emulator, make_hardware_station
 from hzd_drake.hybrid import six_domain_walk
 from hzd_drake.model import Model, ground_springs
@@ -68,10 +69,15 @@ class FallCriteria:
     stuck_s: float = 1.0
 
 
-def with_hip_velocity(gait, v_hip: float | None) -> Gait:
-    """A copy of ``gait`` whose v^d_hip,rts is ``v_hip`` (``None``: unchanged)."""
-    velocities = dict(gait.v_hip) if v_hip is None else {**gait.v_hip, "rts": float(v_hip)}
-    return Gait(dict(gait.alpha), dict(gait.phase_range), dict(gait.tau_range), velocities, dict(gait.duration))
+def with_hip_velocity(gait, v_hip: float | None):
+    """``gait`` with v^d_hip,rts = ``v_hip`` (``None``: ``gait`` itself). An optimized gait stays
+    one, nodes and all: the prosthesis controller's fallback reads the gait's torques from them."""
+    if v_hip is None:
+        return gait
+    if isinstance(gait, OptimizedGait):
+        return replace(gait, domains={**gait.domains, "rts": replace(gait.domains["rts"], v_hip=float(v_hip))})
+    return Gait(dict(gait.alpha), dict(gait.phase_range), dict(gait.tau_range), {**gait.v_hip, "rts": float(v_hip)},
+                dict(gait.duration))
 
 
 def gait_state(model: Model, gait, domain: str = "rhs", tau: float = 0.0, at_rest: bool = False):

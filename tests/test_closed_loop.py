@@ -44,6 +44,11 @@ class StartState(unittest.TestCase):
     def test_prosthesis_gets_the_papers_zero_hip_velocity(self):
         self.assertEqual(with_hip_velocity(GAIT, 0.0).v_hip["rts"], 0.0)
         self.assertEqual(with_hip_velocity(GAIT, None).v_hip, GAIT.v_hip)
+        optimized = load_shipped_gait(1)  # stays an optimized gait: the controller's fallback reads its nodes
+        changed = with_hip_velocity(optimized, 0.0)
+        self.assertEqual((changed.v_hip["rts"], type(changed)), (0.0, type(optimized)))
+        self.assertGreater(optimized.v_hip["rts"], 0.1)
+        np.testing.assert_array_equal(changed.domains["rts"].u, optimized.domains["rts"].u)
 
 
 class Runs(unittest.TestCase):

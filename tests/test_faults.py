@@ -25,6 +25,7 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from hzd_drake import cli, ports, robustness
 from hzd_drake.closed_loop import build_closed_loop, simulate
+from hzd_drake.controllers.safety import Status
 from hzd_drake.faults import (
     FAULTS,
     HUMAN_LINKS,
@@ -240,6 +241,28 @@ class PlantFaults(unittest.TestCase):
         np.testing.assert_array_equal(states[0], states[1])
         self.assertLess(abs(residual[0]), 0.01)
         self.assertLess(abs(residual[1] - force * duration), 0.01)
+
+
+class Fallback(unittest.TestCase):
+    def test_a_load_cell_dropout_keeps_the_gaits_stance_torque(self):
+        """The force-sensing QP loses its load cell for 1 s (0.5–1.5 s of a 2 s walk, subject 1,
+        under session 11's diagnostics, where it walks): its fallback, the gait's torque plus PD,
+        tracks the knee at 0.025 rad RMSE over the run. The PD fallback alone let the stance knee
+        give way: 0.126 rad, and a fall at 3.5 s."""
+        from hzd_drake.controllers.config import load_config as controller_config
+        from hzd_drake.support import SupportConfig
+
+        examples = Path(__file__).resolve().parents[1] / "examples"
+        loop = build_closed_loop(REFERENCE_SUBJECTS[1], load_shipped_gait(1), "sensor", wearer_clock=True,
+                                 support=SupportConfig(bound=(100.0, 100.0, 0.0)),
+                                 faults=[parse_fault("load_cell_dropout")],
+                                 prosthesis_config=controller_config(examples / "stiff_controller.yaml"),
+                                 station_config=load_config(examples / "unaveraged_insole.yaml"))
+        walk = simulate(loop, 2.0)
+        t, status = walk.logs["qp_status"]
+        self.assertTrue(np.all(status[0][(t > 0.52) & (t < 1.5)] == float(Status.BAD_FORCE)))  # it met the dropout
+        self.assertFalse(walk.fell)
+        self.assertLess(walk.knee_rmse_rad, 0.06)
 
 
 class Parsing(unittest.TestCase):

@@ -330,6 +330,39 @@ class OptimizedGaitTest(unittest.TestCase):
                         bound = np.abs(n.joint_residual[k]) + 1.0 + AMPRO3.reflected_inertia_kgm2 * np.abs(dqdd)
                         self.assertTrue(np.all(error <= bound), (error, n.joint_residual[k], dqdd))
 
+    def test_without_its_qp_the_controller_gives_the_gaits_torque_plus_pd(self):
+        """The QP modes' fallback (forces lost, or the QP failed) is the gait's torque at the
+        tick's phase plus the PD baseline. With the load cell lost at each node the command is
+        that node's torque plus what the PD controller commands on the same sensors; halfway
+        between two nodes of a time-based domain, the mean of theirs. The phase is the one the
+        tick computes from its sensors (state-based in rts and rhl)."""
+        sensor, pd = (ProsthesisControl(MODEL, self.gait, mode) for mode in ("sensor", "pd"))
+        u_max, lost = MODEL.effort_limits(), np.full(ports.LOAD_CELL_SIZE, np.nan)
+
+        def both(domain, k, t_in_domain):
+            encoders, imu, _, insole = self.nodes[domain].sensors(k, MODEL)
+            memory = Memory(index(domain), -t_in_domain)
+            return [c.tick(0.0, encoders, imu, lost, insole, index(domain), memory) for c in (sensor, pd)]
+
+        for domain, n in self.nodes.items():
+            for k in range(len(n.t)):
+                fallback, baseline = both(domain, k, float(n.t[k]))
+                with self.subTest(domain=domain, node=k):
+                    self.assertEqual(fallback.status, Status.BAD_FORCE)
+                    np.testing.assert_allclose(fallback.torque, np.clip(n.torque[k] + baseline.torque, -u_max, u_max),
+                                               atol=1e-9)
+        n = self.nodes["lts"]
+        fallback, baseline = both("lts", 3, 0.5 * float(n.t[3] + n.t[4]))
+        np.testing.assert_allclose(fallback.torque, 0.5 * (n.torque[3] + n.torque[4]) + baseline.torque, atol=1e-9)
+
+    def test_the_gaits_phase_rises_node_by_node(self):
+        """The fallback reads the gait's torque as a function of τ: τ must rise along the nodes."""
+        for domain, n in self.nodes.items():
+            out = controller_outputs(MODEL, self.gait, domain)
+            tau = [out.phase.tau(q, t) for q, t in zip(n.q, n.t)]
+            with self.subTest(domain=domain):
+                self.assertTrue(np.all(np.diff(tau) > 0), np.round(tau, 3))
+
     def test_with_the_load_cell_measured_the_torque_moves_only_through_the_drives_inertia(self):
         """In swing (lts, lhl: no prosthesis contact), with F_f measured under the gait's torque
         u_g, the base rows of eq. (2) fix the base accelerations to the joint ones, so the QP's

@@ -2,10 +2,11 @@
 (eq. (ID-CLF-QP+Ff+Fg)) and its no-sensor variant, the PD baseline, the safety layer, and the
 ``ProsthesisController`` Drake system."""
 
-from hzd_drake.controllers.bench import sensor_vectors, tick_benchmark
+from hzd_drake.controllers.bench import tick_benchmark
 from hzd_drake.controllers.clf import ResClf, output_dynamics
 from hzd_drake.controllers.config import ControllerConfig, load_config
 from hzd_drake.controllers.gait import Gait, GaitLike, controller_outputs, human_data_gait, prosthesis_contacts, surface_state
+from hzd_drake.controllers.gait_signals import sensor_vectors
 from hzd_drake.controllers.id_clf_qp import IdClfQp, QpData, QpSolution
 from hzd_drake.controllers.pd import output_pd
 from hzd_drake.controllers.prosthesis_controller import (

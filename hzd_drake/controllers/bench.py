@@ -11,14 +11,6 @@ from hzd_drake import ports
 from hzd_drake.controllers.prosthesis_controller import Memory, ProsthesisControl
 
 
-def sensor_vectors(model, q, v):
-    """(encoders, IMU) of ``ports`` for a subsystem state."""
-    i = {n: model.index(n) for n in ("qbar_x", "qbar_z", "qbar_pitch", "theta_pk", "theta_pa")}
-    encoders = np.array([q[i["theta_pk"]], q[i["theta_pa"]], v[i["theta_pk"]], v[i["theta_pa"]]])
-    imu = np.array([q[i["qbar_pitch"]], v[i["qbar_pitch"]], v[i["qbar_x"]], v[i["qbar_z"]]])
-    return encoders, imu
-
-
 def tick_benchmark(subject_number: int = 1, mode: str = "sensor", ticks: int = 300, solver: str | None = None) -> dict:
     """Median and p99 tick time (ms) per domain on the shipped optimized gait's node states
     (perturbed) with the forces the prosthesis would sense there (``gait_signals``), for the

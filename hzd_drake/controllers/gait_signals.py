@@ -9,7 +9,8 @@ rows are then a check, not an input: their residual measures how far the subsyst
 spring and sole folded into the foot) is from the full model.
 
 Use: exact sensor signals for tests and benchmarks on the gait's own states (on the zero
-dynamics the ID-CLF-QP's torques are the gait's).
+dynamics the ID-CLF-QP's torques are the gait's), and the gait's torque against the phase, the
+feedforward of the controllers' fallback (:class:`TorqueByPhase`).
 """
 
 from __future__ import annotations
@@ -19,10 +20,17 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from hzd_drake.controllers.bench import sensor_vectors
 from hzd_drake.controllers.gait import prosthesis_contacts
 from hzd_drake.controllers.subsystem import ContactSet
 from hzd_drake.model import PROSTHESIS_ACTUATORS, SOCKET_JOINT, Model
+
+
+def sensor_vectors(model, q, v):
+    """(encoders, IMU) of ``ports`` for a subsystem state."""
+    i = {n: model.index(n) for n in ("qbar_x", "qbar_z", "qbar_pitch", "theta_pk", "theta_pa")}
+    encoders = np.array([q[i["theta_pk"]], q[i["theta_pa"]], v[i["theta_pk"]], v[i["theta_pa"]]])
+    imu = np.array([q[i["qbar_pitch"]], v[i["qbar_pitch"]], v[i["qbar_x"]], v[i["qbar_z"]]])
+    return encoders, imu
 
 
 @dataclass(frozen=True)
@@ -95,3 +103,23 @@ def node_signals(full: Model, sub: Model, gait, domain: str) -> NodeSignals:
     c = {name: np.array(value) for name, value in columns.items()}
     return NodeSignals(domain, np.asarray(trajectory.t), c["q"], c["v"], c["load_cell"], c["insole"],
                        trajectory.u[:, actuators], c["residual"])
+
+
+class TorqueByPhase:
+    """The gait's prosthesis torques of one domain as a function of the controller's phase τ:
+    linear between the gait's nodes, held at the first and last node outside them. τ of a node is
+    the domain's phase variable (``outputs.DomainOutputs``) at the node's subsystem state and time,
+    so the table is read with the τ a controller tick computes from its sensors."""
+
+    def __init__(self, tau, torque):
+        order = np.argsort(tau)
+        self.tau, self.torque = np.asarray(tau, float)[order], np.asarray(torque, float)[order]
+
+    @classmethod
+    def of(cls, nodes: NodeSignals, outputs) -> TorqueByPhase:
+        """The table of ``nodes`` (:func:`node_signals`) on ``outputs`` (the domain's controller
+        outputs, ``controllers.gait.controller_outputs``)."""
+        return cls([outputs.phase.tau(q, t) for q, t in zip(nodes.q, nodes.t)], nodes.torque)
+
+    def __call__(self, tau: float) -> np.ndarray:
+        return np.array([np.interp(tau, self.tau, column) for column in self.torque.T])

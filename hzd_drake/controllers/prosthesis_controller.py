@@ -12,6 +12,13 @@ not measured and the dynamics are translation invariant — and q̄̇ = (v_x, v_
 θ̇_pa). The time-based τ of rhs, lhs, lts and lhl runs from the domain's entry, which the controller keeps
 in its state (the time the ``prosthesis_domain`` input last changed). The gait is a constructor
 argument (``gait.GaitLike``).
+
+When the QP modes cannot run their QP (forces unusable, or the QP failed) they fall back to the
+gait's own torque at the tick's phase plus PD (``safety``'s ladder). The feedforward needs the
+gait's nodes (an optimized gait file); on a Bézier-only gait the fallback is the PD alone. Why
+the feedforward: the stance knee of these gaits carries 110–140 N·m, which PD alone (the paper's
+baseline) gives only after the knee has flexed by ~1 rad, so a 1 s sensor dropout felled the
+walker that the QP carried (docs/findings.md §6).
 """
 
 from __future__ import annotations
@@ -25,10 +32,12 @@ from hzd_drake import ports
 from hzd_drake.controllers.clf import ResClf
 from hzd_drake.controllers.config import load_config
 from hzd_drake.controllers.gait import controller_outputs, prosthesis_contacts
+from hzd_drake.controllers.gait_signals import TorqueByPhase, node_signals
 from hzd_drake.controllers.id_clf_qp import IdClfQp
 from hzd_drake.controllers.pd import actual_output_rows, output_pd
 from hzd_drake.controllers.safety import SensorLimits, Status, clamp, damping_torque
 from hzd_drake.controllers.subsystem import ContactSet
+from hzd_drake.model import Model
 from hzd_drake.outputs import output_names
 
 CONTROLLER_MODES = ("sensor", "no-sensor", "pd")
@@ -65,6 +74,7 @@ class DomainController:
         self.qp = None if mode == "pd" else IdClfQp(
             model.num_positions, model.actuation_matrix(), u_max, self.contacts, mode, config,
             persistent=persistent, solver=solver)
+        self.feedforward = None  # TorqueByPhase of the gait, when it has nodes (ProsthesisControl)
 
     def nu_pd(self, s, config) -> np.ndarray:
         """ν_pd of §IV with magnitudes as gains: −(k_v y₁ ; k_p y₂ + k_d ẏ₂ + k_ya ẏ₂ᵃ)."""
@@ -85,6 +95,10 @@ class ProsthesisControl:
         self.limits = SensorLimits(self.config)
         self.domains = [DomainController(model, gait, d, mode, self.config, self.u_max, persistent, solver)
                         for d in ports.DOMAIN_NAMES]
+        if mode != "pd" and hasattr(gait, "domains"):  # node trajectories: the fallback's feedforward
+            full = Model(model.subject)
+            for d in self.domains:
+                d.feedforward = TorqueByPhase.of(node_signals(full, model, gait, d.name), d.outputs)
         self.last = None  # (OutputState, QpSolution or None) of the last tick, for tests
         self._q_rows = [model.index(n) for n in ("qbar_pitch", "theta_pk", "theta_pa")]
         self._v_rows = [model.index(n) for n in ("qbar_x", "qbar_z", "qbar_pitch", "theta_pk", "theta_pa")]
@@ -119,19 +133,18 @@ class ProsthesisControl:
             return Status.BAD_OUTPUT, damping_torque(self.config, encoders, self.u_max), np.nan
         value = d.clf.V(xi)
 
-        def pd():  # the PD law, and the fallback of the QP modes (only computed when used)
-            return output_pd(s, d.A_joints, self.config, self.u_max)
-
+        pd = output_pd(s, d.A_joints, self.config, self.u_max)
         if d.qp is None:
-            return Status.OK, pd(), value
+            return Status.OK, pd, value
+        fallback = pd if d.feedforward is None else clamp(d.feedforward(s.tau) + pd, self.u_max)
         if self.mode == "sensor" and not self.limits.forces_ok(load_cell, insole):
-            return Status.BAD_FORCE, pd(), value
+            return Status.BAD_FORCE, fallback, value
         terms = d.contacts.terms(self.model, q, v)
         solution = d.qp.solve(terms, s, d.clf, d.nu_pd(s, self.config), np.asarray(load_cell, float),
                               np.asarray(insole, float))
         self.last = (s, solution, terms)
         if not solution.success:
-            return Status.QP_FAILED, pd(), value
+            return Status.QP_FAILED, fallback, value
         return Status.OK, solution.u, value
 
 
