@@ -242,7 +242,7 @@ def cmd_optimize(args) -> None:
     low, high = args.period_bounds or GaitOptions.period_bounds
     if not low < high:
         raise CliError(f"--period-bounds must be increasing, got {low:g} {high:g}")
-    options = GaitOptions(intervals=args.intervals, period_bounds=(low, high))
+    options = GaitOptions(intervals=args.intervals, period_bounds=(low, high), max_torque_jump_nm=args.max_torque_jump)
     gait, stages = optimize(subject, data, options, args.solver, warm_start=warm,
                             human_data_path=args.human_data, progress=lambda line: print(line, flush=True),
                             max_iterations=args.max_iterations, tolerance=args.tolerance, verbose=not args.quiet,
@@ -480,6 +480,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--warm-start", help="start from this gait file (e.g. a coarser mesh's solution)")
     p.add_argument("--period-bounds", nargs=2, type=_positive_float, metavar=("LOW", "HIGH"),
                    help="stride period × the scaled stride time (default 0.5 2: free; 0.9 1.1 paces it)")
+    p.add_argument("--max-torque-jump", type=_positive_float, metavar="NM",
+                   help="bound every torque's jump at a domain switch, N·m (default: free)")
     p.add_argument("--max-iterations", type=_positive_int, default=3000)
     p.add_argument("--tolerance", type=_positive_float, default=1e-6)
     p.add_argument("--solver-option", action="append", type=_solver_option, default=[], metavar="NAME=VALUE",

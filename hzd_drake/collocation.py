@@ -75,6 +75,7 @@ class GaitOptions:
     min_normal_force_fraction: float = 0.0  # × body weight: every other contact's (``_add_contact_forces``)
     output_epsilon: float = 0.05  # s: output dynamics held at the nodes (``_add_outputs``)
     swing_clearance_m: float = 0.02  # mid-swing height of the swinging sole (``_add_clearance``)
+    max_torque_jump_nm: float | None = None  # |Δu| per actuator at a domain switch; None: free (``_add_torque_jumps``)
 
     @property
     def nodes(self) -> int:
@@ -168,6 +169,7 @@ class GaitProgram:
             self._add_guard(dv)
             self._add_unloading(dv)
             self._add_reset(dv, nxt, periodic=nxt is self.domains[0])
+            self._add_torque_jumps(dv, nxt)
             self._add_bounds(dv)
             self._add_cost(dv)
         self.prog.AddBoundingBoxConstraint(0.0, 0.0, self.domains[0].q[0, self.model.index("q_x")])
@@ -504,6 +506,19 @@ class GaitProgram:
         for point in (p for p in dv.contacts if p not in nxt.contacts):  # released by the impact
             prog.AddConstraint(self.functions.vertical_velocity(point), [0.0], [np.inf],
                                np.concatenate([nxt.q[0], nxt.v[0]]))
+
+    def _add_torque_jumps(self, dv: DomainVariables, nxt: DomainVariables) -> None:
+        """|u(first node of v⁺) − u(last node of v)| ≤ ``max_torque_jump_nm`` for every actuator.
+        Why: a prosthesis switches its law at its own estimate of the domain switch, and where the
+        gait's torque jumps there (the shipped gaits: up to 158 N·m at the prosthesis knee) a
+        timing error is a torque error of that size for as long as it lasts (docs/findings.md §6).
+        The paper has no such constraint; None (the default, the shipped gaits) leaves it out."""
+        bound = self.options.max_torque_jump_nm
+        if bound is None:
+            return
+        n, eye = dv.u.shape[1], np.eye(dv.u.shape[1])
+        self.prog.AddLinearConstraint(np.hstack([eye, -eye]), np.full(n, -bound / U_SCALE), np.full(n, bound / U_SCALE),
+                                      np.concatenate([nxt.u[0], dv.u[self.options.nodes - 1]]))
 
     def _equal(self, a: np.ndarray, b: np.ndarray) -> None:
         eye = np.eye(len(a))

@@ -18,7 +18,7 @@ File format ``hzd-drake-gait``, version 1 (JSON; arrays are nested lists, row = 
     options           the ``collocation.GaitOptions`` fields (angle_sigma_rad [rad],
                       torque_reference_nm [N·m], stride_time_s [s] or null, duration_bounds
                       [× nominal duration], period_bounds [× stride time], min_phase_increase
-                      [phase-variable units])
+                      [phase-variable units], max_torque_jump_nm [N·m] or null (absent: null), …)
     solver            {name, status, success, iterations (or null), solve_time_s [s], cost [–]}
     max_constraint_violation   re-evaluated at the stored values, in each constraint's units
     units             the unit of every stored quantity (the table below), for the reader
@@ -638,7 +638,10 @@ def _options(doc: _Fields) -> GaitOptions:
         if not isinstance(doc.raw(integer), int) or isinstance(doc.raw(integer), bool) or doc.raw(integer) < 1:
             doc.fail(f"'options.{integer}' must be a positive integer, got {doc.raw(integer)!r}")
     special = {"intervals": doc.raw("intervals"), "degree": doc.raw("degree"),
-               "stride_time_s": doc.number("stride_time_s", optional=True)}
+               "stride_time_s": doc.number("stride_time_s", optional=True),
+               # absent from the files written before it existed: free, as they were solved
+               "max_torque_jump_nm": doc.number("max_torque_jump_nm", optional=True)
+               if "max_torque_jump_nm" in doc.obj else None}
     for name in ("duration_bounds", "period_bounds"):
         bounds = doc.array(name, (2,))
         if not 0 < bounds[0] < bounds[1]:
@@ -650,6 +653,8 @@ def _options(doc: _Fields) -> GaitOptions:
             doc.fail(f"'options.{name}' must be ≥ 0, got {value}")
     if special["stride_time_s"] is not None and special["stride_time_s"] <= 0:
         doc.fail(f"'options.stride_time_s' must be > 0 or null, got {special['stride_time_s']}")
+    if special["max_torque_jump_nm"] is not None and special["max_torque_jump_nm"] <= 0:
+        doc.fail(f"'options.max_torque_jump_nm' must be > 0 or null, got {special['max_torque_jump_nm']}")
     return GaitOptions(**special, **numbers)
 
 

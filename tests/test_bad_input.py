@@ -263,6 +263,8 @@ GAIT_CASES = {
                                    "'options.duration_bounds' must be increasing"),
     "decreasing period bounds": (_put("options", "period_bounds", [1.1, 0.9]),
                                  "'options.period_bounds' must be increasing"),
+    "negative torque jump": (_put("options", "max_torque_jump_nm", -5.0),
+                             "'options.max_torque_jump_nm' must be > 0 or null, got -5.0"),
 }
 
 
@@ -288,6 +290,19 @@ def test_gait_file_not_a_document(tmp_path, gait_document, text, message):
     path.write_text(json.dumps(gait_document)[:5000] if text is None else text)
     with pytest.raises(GaitFileError, match=message):
         Gait.load(path)
+
+
+def test_gait_files_written_before_the_torque_jump_option_load_as_free(tmp_path, gait_document):
+    document = copy.deepcopy(gait_document)
+    assert document["options"]["max_torque_jump_nm"] is None  # written, as null
+    path = tmp_path / "gait.json"
+    for value, expected in (("absent", None), (20.0, 20.0)):
+        if value == "absent":
+            del document["options"]["max_torque_jump_nm"]
+        else:
+            document["options"]["max_torque_jump_nm"] = value
+        path.write_text(json.dumps(document))
+        assert Gait.load(path, reference_subject(1)).options.max_torque_jump_nm == expected
 
 
 def test_gait_file_of_another_subject_or_model(tmp_path, gait_document):
@@ -373,11 +388,18 @@ def test_optimize_refuses_bad_period_bounds_before_solving(capsys, bounds, messa
     solve.assert_not_called()
 
 
-def test_optimize_passes_the_period_bounds_on(capsys, tmp_path):
+def test_optimize_passes_the_period_bounds_and_the_torque_jump_on(capsys, tmp_path):
     with mock.patch("hzd_drake.optimize.optimize", side_effect=RuntimeError("stop")) as optimize, \
             pytest.raises(RuntimeError, match="stop"):
-        main(["optimize", "--period-bounds", "0.9", "1.1", "--out", str(tmp_path / "g.json")])
-    assert optimize.call_args.args[2].period_bounds == (0.9, 1.1)
+        main(["optimize", "--period-bounds", "0.9", "1.1", "--max-torque-jump", "20", "--out", str(tmp_path / "g.json")])
+    options = optimize.call_args.args[2]
+    assert (options.period_bounds, options.max_torque_jump_nm) == ((0.9, 1.1), 20.0)
+
+
+def test_optimize_refuses_a_bad_torque_jump_before_solving(capsys):
+    with mock.patch("hzd_drake.optimize.solve") as solve:
+        assert_refused(capsys, "--max-torque-jump", "optimize", "--max-torque-jump", "-1", "--intervals", "1")
+    solve.assert_not_called()
 
 
 def test_optimize_passes_solver_options_on_with_their_types(capsys, tmp_path):

@@ -122,6 +122,48 @@ class PeriodTest(unittest.TestCase):
                                    [0.8 * program.stride_time(), 1.2 * program.stride_time()])
 
 
+class TorqueJumpTest(unittest.TestCase):
+    """``max_torque_jump_nm`` bounds every actuator's torque jump at each of the six domain
+    switches, in the NLP's scaled torques; None adds nothing."""
+
+    def test_each_switch_bounds_each_torque_jump(self):
+        from hzd_drake.collocation import U_SCALE
+
+        options = GaitOptions(intervals=1, max_torque_jump_nm=20.0)
+        program, free = (GaitProgram(REFERENCE_SUBJECTS[1], subject_data(1), o)
+                         for o in (options, GaitOptions(intervals=1)))
+        self.assertEqual(len(program.prog.linear_constraints()), len(free.prog.linear_constraints()) + 6)
+        last = options.nodes - 1
+        for i, dv in enumerate(program.domains):
+            nxt = program.domains[(i + 1) % 6]
+            ids = {v.get_id() for v in np.concatenate([nxt.u[0], dv.u[last]])}
+            (binding,) = [b for b in program.prog.linear_constraints() if {v.get_id() for v in b.variables()} == ids]
+            position = {v.get_id(): k for k, v in enumerate(binding.variables())}
+            order = [position[v.get_id()] for v in np.concatenate([nxt.u[0], dv.u[last]])]
+            for jump, allowed in ((19.0, True), (21.0, False)):
+                before = np.linspace(-1.0, 1.0, 6)  # scaled torques
+                after = before.copy()
+                after[i] += jump / U_SCALE
+                values = np.empty(12)
+                values[order] = np.concatenate([after, before])
+                e = binding.evaluator()
+                with self.subTest(switch=f"{dv.name}->{nxt.name}", jump=jump):
+                    inside = np.all(e.lower_bound() - 1e-12 <= e.Eval(values)) and np.all(e.Eval(values) <= e.upper_bound() + 1e-12)
+                    self.assertEqual(bool(inside), allowed)
+
+    def test_the_shipped_gaits_jump_by_more(self):
+        """Why the option exists: the shipped gaits (solved without it) jump by up to 158 N·m."""
+        from hzd_drake.gait import load_shipped_gait
+
+        for number in (1, 2):
+            gait = load_shipped_gait(number)
+            self.assertIsNone(gait.options.max_torque_jump_nm)
+            names = list(gait.domains)
+            jumps = [np.abs(gait.domains[names[(i + 1) % 6]].u[0] - gait.domains[d].u[-1]).max()
+                     for i, d in enumerate(names)]
+            self.assertGreater(max(jumps), 100.0)
+
+
 class CostTest(unittest.TestCase):
     """The §III cost is a quadrature over each domain's normalized time, weighted by the human
     data's durations: stretching every domain's duration leaves it unchanged (a ∫ dt would grow
