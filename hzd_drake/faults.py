@@ -12,7 +12,7 @@ deterministic: noise is a function of (seed, sample index), as in ``sensors``.
 Choices:
 
 * dropout → NaN, not zeros: a lost channel is reported invalid by its driver, and NaN is what the
-  controller's safety layer is built to catch (``safety.SensorLimits``: fallback to PD); zeros are a
+  controller's safety layer is built to catch (``safety.SensorLimits``: its fallback law); zeros are a
   plausible reading (an unloaded foot) that no check can flag, so they would test nothing but luck.
 * missed tick → every n-th controller tick is missed: the drive keeps the previous command for
   one more period (a real-time loop that overruns periodically).

@@ -112,8 +112,8 @@ def table_markdown(runs: list[Run]) -> str:
         lines += [f"**Diagnostic runs, not the paper's conditions:** {'; '.join(conditions)}.", ""]
     if baseline and all(r["fell"] for r in baseline):
         lines += ["Every baseline run fell too: a fault is seen only for as long as its run lasted.", ""]
-    lines += ["Fallback ticks: controller ticks whose status was not OK (QP failed or a sensor rejected: PD or "
-              "damping). Peak torque: the controller's command on the joint closest to its bound (a torque fault "
+    lines += ["Fallback ticks: controller ticks whose status was not OK (QP failed or a sensor rejected: the gait's "
+              "torque plus PD, or damping). Peak torque: the controller's command on the joint closest to its bound (a torque fault "
               "applies a held or saturated copy of it).", ""]
     lines += ["| fault | level | subject | controller | cycles | fell | knee / ankle RMSE vs y^d, analysed cycles "
               "(rad) | knee / ankle RMSE, whole run (rad) | fallback ticks | peak \\|commanded τ\\| / bound (N·m) |",

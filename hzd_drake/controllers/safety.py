@@ -1,8 +1,10 @@
 """Safety layer of the prosthesis controllers (DESIGN §5: never a non-finite or out-of-bound
 torque): input plausibility checks, fallback commands and the final clamp.
 
-Fallback ladder (each rung needs less than the one above): the QP → saturated PD on the outputs
-(the outputs computable, the QP not) → joint damping −d θ̇ (the encoder rates usable) → zero.
+Fallback ladder (each rung needs less than the one above): the QP → the gait's torque at the
+tick's phase plus saturated PD on the outputs (the outputs computable, the QP not; PD alone on a
+gait without nodes, ``prosthesis_controller``) → joint damping −d θ̇ (the encoder rates usable)
+→ zero.
 Commercial practice and ISO 22523 drop to a passive or damped mode on faults.
 """
 
@@ -17,8 +19,8 @@ class Status(IntEnum):
     """The ``qp_status`` output (also used by the PD mode, whose normal status is OK)."""
 
     OK = 0
-    QP_FAILED = 1  # QP infeasible / not solved / non-finite → PD fallback
-    BAD_FORCE = 2  # load cell or insole unusable in the "sensor" mode → PD fallback
+    QP_FAILED = 1  # QP infeasible / not solved / non-finite → gait torque + PD
+    BAD_FORCE = 2  # load cell or insole unusable in the "sensor" mode → gait torque + PD
     BAD_STATE = 3  # encoders or IMU unusable → damping (or zero)
     BAD_DOMAIN = 4  # domain index not one the controller handles → damping
     BAD_OUTPUT = 5  # outputs non-finite (e.g. τ far outside the gait) → damping
