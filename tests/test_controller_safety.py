@@ -115,6 +115,59 @@ class FallbackTest(unittest.TestCase):
         np.testing.assert_allclose(np.abs(command.torque), U_MAX)
 
 
+class StuckEncoderTest(unittest.TestCase):
+    """The watchdog (``controller.yaml``): an encoder count held for ``stuck_encoder_ticks`` ticks
+    while the thigh turns faster than ``stuck_thigh_rate`` is stuck — damping, and counted — until
+    the count changes; a still thigh or changing counts are no fault."""
+
+    COUNT = 2 * np.pi / 400000  # one count of the shipped encoders (sensors.yaml)
+
+    def ticks(self, n, thigh_rate, step=lambda k: np.zeros(4)):
+        """n ticks of the sensor controller; encoders ENCODERS + step(k); returns the commands."""
+        control, memory, commands = CONTROLS["sensor"], Memory(RHL, T, 0), []
+        imu = IMU.copy()
+        for k in range(n):
+            imu[1] = thigh_rate(k) if callable(thigh_rate) else thigh_rate
+            command = control.tick(T + k / 111.0, ENCODERS + step(k), imu, GOOD["load_cell"], GOOD["insole"], RHL, memory)
+            memory = command.memory
+            commands.append(command)
+        return commands
+
+    def test_a_held_count_under_a_turning_thigh_is_stuck_after_the_configured_ticks(self):
+        n = CONTROLS["sensor"].config.stuck_encoder_ticks
+        self.assertGreater(n, 0)
+        commands = self.ticks(n + 3, thigh_rate=1.0)
+        self.assertEqual([c.status for c in commands], [Status.OK] * n + [Status.STUCK_ENCODER] * 3)
+        self.assertEqual(commands[-1].memory.faults, 3)
+        damping = np.clip(-CONTROLS["sensor"].config.damping * ENCODERS[2:], -U_MAX, U_MAX)
+        np.testing.assert_allclose(commands[-1].torque, damping)
+
+    def test_a_still_thigh_or_changing_counts_are_no_fault(self):
+        n = CONTROLS["sensor"].config.stuck_encoder_ticks
+        for case, rate, step in (("thigh still", 0.1, lambda k: np.zeros(4)),
+                                 ("one count a tick", 1.0, lambda k: k * self.COUNT * np.array([1.0, 1.0, 0.0, 0.0]))):
+            with self.subTest(case):
+                self.assertEqual({c.status for c in self.ticks(3 * n, rate, step)}, {Status.OK})
+        # One joint held is enough.
+        held_ankle = self.ticks(n + 1, 1.0, lambda k: k * self.COUNT * np.array([1.0, 0.0, 0.0, 0.0]))
+        self.assertEqual(held_ankle[-1].status, Status.STUCK_ENCODER)
+
+    def test_a_joint_on_its_stop_holds_its_count_without_a_fault(self):
+        """The prosthesis ankle rests on its −30° stop at push-off: a held count there is real."""
+        n = CONTROLS["sensor"].config.stuck_encoder_ticks
+        stop = MODEL.plant.GetPositionLowerLimits()[MODEL.index("theta_pa")]
+        on_stop = self.ticks(3 * n, 1.0, lambda k: np.array([k * self.COUNT, stop - ENCODERS[1], 0.0, 0.0]))
+        self.assertNotIn(Status.STUCK_ENCODER, {c.status for c in on_stop})
+        off_stop = self.ticks(n + 1, 1.0, lambda k: np.array([k * self.COUNT, stop + 0.05 - ENCODERS[1], 0.0, 0.0]))
+        self.assertEqual(off_stop[-1].status, Status.STUCK_ENCODER)
+
+    def test_once_stuck_it_stays_stuck_while_the_thigh_rests_and_clears_when_the_count_changes(self):
+        n = CONTROLS["sensor"].config.stuck_encoder_ticks
+        commands = self.ticks(n + 6, thigh_rate=lambda k: 1.0 if k <= n else 0.0,
+                              step=lambda k: np.zeros(4) if k < n + 5 else self.COUNT * np.array([1.0, 1.0, 0.0, 0.0]))
+        self.assertEqual([c.status for c in commands[n:]], [Status.STUCK_ENCODER] * 5 + [Status.OK])
+
+
 class FuzzTest(unittest.TestCase):
     @settings(max_examples=10000, deadline=None, suppress_health_check=list(HealthCheck))
     @given(mode=st.sampled_from(sorted(CONTROLS)), encoders=sensor("encoders"), imu=sensor("imu"),

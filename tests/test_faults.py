@@ -264,6 +264,19 @@ class Fallback(unittest.TestCase):
         self.assertFalse(walk.fell)
         self.assertLess(walk.knee_rmse_rad, 0.06)
 
+    def test_a_stuck_knee_encoder_is_caught_within_the_watchdogs_ticks_and_the_knee_goes_limp(self):
+        """Before the watchdog the controller drove the knee it could not see to its 140 N·m bound."""
+        fault = parse_fault("stuck_encoder")
+        loop = build_closed_loop(REFERENCE_SUBJECTS[1], load_shipped_gait(1), "sensor", faults=[fault])
+        walk = simulate(loop, 0.8)
+        t, status = walk.logs["qp_status"]
+        ticks = loop.prosthesis.control.config.stuck_encoder_ticks
+        caught = t > fault.onset_s + (ticks + 1) * TICK
+        self.assertTrue(np.all(status[0][caught] == float(Status.STUCK_ENCODER)))
+        self.assertTrue(np.all(status[0][t < fault.onset_s] != float(Status.STUCK_ENCODER)))
+        _, torque = walk.logs["prosthesis_torque"]
+        np.testing.assert_array_equal(torque[0][caught], 0.0)  # damping on a frozen count's zero rate
+
 
 class Parsing(unittest.TestCase):
     def test_every_fault_has_a_valid_documented_default(self):

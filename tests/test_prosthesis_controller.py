@@ -239,7 +239,9 @@ class DrakeSystemTest(unittest.TestCase):
         q, v, t = surface_state(MODEL, GAIT, "rhl", 0.5)
         encoders, imu = sensor_vectors(MODEL, q, v)
         builder = DiagramBuilder()
-        controller = builder.AddSystem(ProsthesisController(MODEL, GAIT, "sensor"))
+        # Constant encoders under a turning thigh are what the stuck-encoder watchdog catches: off here.
+        config = CONFIG.replace(stuck_encoder_ticks=0)
+        controller = builder.AddSystem(ProsthesisController(MODEL, GAIT, "sensor", config))
         values = {ports.ENCODERS: encoders, ports.IMU: imu, ports.LOAD_CELL: LOAD_CELL,
                   ports.INSOLE: insole_for("rhl"), ports.DOMAIN: [index("rhl")]}
         for name, value in values.items():
@@ -255,7 +257,7 @@ class DrakeSystemTest(unittest.TestCase):
         torque = log.data()
         self.assertTrue(np.all(np.isfinite(torque)))
         # Constant inputs: the same command every tick after the first (rhl's τ is state-based).
-        direct = ProsthesisControl(MODEL, GAIT, "sensor").tick(0.0, encoders, imu, LOAD_CELL, insole_for("rhl"), index("rhl"))
+        direct = ProsthesisControl(MODEL, GAIT, "sensor", config).tick(0.0, encoders, imu, LOAD_CELL, insole_for("rhl"), index("rhl"))
         np.testing.assert_allclose(torque[:, -1], direct.torque, atol=1e-6)
         # Piecewise constant: changes only at multiples of the period.
         changes = log.sample_times()[1:][np.any(np.diff(torque, axis=1) != 0, axis=0)]

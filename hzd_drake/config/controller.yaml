@@ -38,3 +38,9 @@ max_abs_rate: 40.0             # rad/s
 max_abs_velocity: 10.0         # m/s
 max_abs_force: 5000.0          # N
 max_abs_moment: 500.0          # N·m
+
+# Stuck-encoder watchdog: an encoder count that has not changed for stuck_encoder_ticks ticks
+# while the thigh turns faster than stuck_thigh_rate is stale (damping fallback until it changes).
+# One count is 1.6e-5 rad: a walking knee or ankle never holds a count for 45 ms. 0 ticks: off.
+stuck_encoder_ticks: 5
+stuck_thigh_rate: 0.5          # rad/s (quiet standing sways well below it)

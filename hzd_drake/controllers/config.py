@@ -46,6 +46,8 @@ class ControllerConfig:
     max_abs_velocity: float
     max_abs_force: float
     max_abs_moment: float
+    stuck_encoder_ticks: int
+    stuck_thigh_rate: float
 
     def __post_init__(self):
         numbers = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.type is float}
@@ -54,6 +56,8 @@ class ControllerConfig:
         if bad:
             raise ValueError(f"controller config: {', '.join(bad)}: gains, weights and limits must be finite "
                              f"and ≥ 0, and {', '.join(POSITIVE)} > 0")
+        if isinstance(self.stuck_encoder_ticks, bool) or self.stuck_encoder_ticks < 0:
+            raise ValueError(f"controller config: stuck_encoder_ticks must be an integer ≥ 0, got {self.stuck_encoder_ticks}")
         if self.solver not in SOLVERS:
             raise ValueError(f"controller config: solver must be one of {SOLVERS}, got {self.solver!r}")
 

@@ -41,15 +41,20 @@ from hzd_drake.model import Model
 from hzd_drake.outputs import output_names
 
 CONTROLLER_MODES = ("sensor", "no-sensor", "pd")
+STOP_MARGIN_RAD = 0.01
+"""A joint this close to a URDF position limit is on its stop (the stuck-encoder watchdog)."""
 
 
 @dataclass(frozen=True)
 class Memory:
-    """What a tick carries to the next: the domain seen last, when it was entered, faults so far."""
+    """What a tick carries to the next: the domain seen last, when it was entered, faults so far,
+    and the stuck-encoder watchdog's (last encoder angles, ticks each has held its count)."""
 
     domain: int = -1
     entry_time: float = 0.0
     faults: int = 0
+    angles: tuple[float, float] = (float("nan"), float("nan"))
+    still: tuple[int, int] = (0, 0)
 
 
 @dataclass(frozen=True)
@@ -102,6 +107,9 @@ class ProsthesisControl:
         self.last = None  # (OutputState, QpSolution or None) of the last tick, for tests
         self._q_rows = [model.index(n) for n in ("qbar_pitch", "theta_pk", "theta_pa")]
         self._v_rows = [model.index(n) for n in ("qbar_x", "qbar_z", "qbar_pitch", "theta_pk", "theta_pa")]
+        joints = [model.index(n) for n in ("theta_pk", "theta_pa")]
+        self._stops = (model.plant.GetPositionLowerLimits()[joints] + STOP_MARGIN_RAD,
+                       model.plant.GetPositionUpperLimits()[joints] - STOP_MARGIN_RAD)
 
     def state(self, encoders, imu) -> tuple[np.ndarray, np.ndarray]:
         """(q̄, q̄̇) from the encoders and the IMU (module docstring)."""
@@ -114,9 +122,29 @@ class ProsthesisControl:
     def tick(self, t: float, encoders, imu, load_cell, insole, domain, memory: Memory = Memory()) -> Command:
         index = ports.domain_index(domain)
         entry = memory.entry_time if index == memory.domain else float(t)
-        status, torque, value = self._compute(float(t) - entry, encoders, imu, load_cell, insole, index)
+        angles, still = self._watch(encoders, imu, memory)
+        if 0 < self.config.stuck_encoder_ticks <= max(still):
+            status, torque, value = Status.STUCK_ENCODER, damping_torque(self.config, encoders, self.u_max), np.nan
+        else:
+            status, torque, value = self._compute(float(t) - entry, encoders, imu, load_cell, insole, index)
         faults = memory.faults + (status != Status.OK)
-        return Command(clamp(torque, self.u_max), status, value, Memory(index, entry, faults))
+        return Command(clamp(torque, self.u_max), status, value, Memory(index, entry, faults, angles, still))
+
+    def _watch(self, encoders, imu, memory: Memory):
+        """The stuck-encoder watchdog (``controller.yaml``): per joint, the ticks its angle has held
+        its count while the thigh turned faster than ``stuck_thigh_rate`` — and, once stuck, for
+        as long as it holds it, whatever the thigh does. Any change of count resets it, and so does
+        a joint on its stop (within ``STOP_MARGIN_RAD`` of a URDF limit), which holds its count
+        for real: the prosthesis ankle rests on its −30° stop at push-off."""
+        if not self.limits.state_ok(encoders, imu):
+            return (float("nan"), float("nan")), (0, 0)
+        angles = np.asarray(encoders, float).reshape(-1)[:2]
+        free = (angles > self._stops[0]) & (angles < self._stops[1])
+        turning = abs(float(np.asarray(imu, float).reshape(-1)[1])) > self.config.stuck_thigh_rate
+        stuck = self.config.stuck_encoder_ticks
+        still = tuple(0 if a != before or not movable else n + 1 if turning or 0 < stuck <= n else n
+                      for a, before, n, movable in zip(angles, memory.angles, memory.still, free))
+        return tuple(float(a) for a in angles), still
 
     def _compute(self, t_in_domain, encoders, imu, load_cell, insole, index):
         """(status, torque, V) down the fallback ladder of ``safety``."""
@@ -151,8 +179,8 @@ class ProsthesisControl:
 PHASE_DOMAIN, PHASE_ENTRY = "phase_domain", "phase_entry_time"
 
 # Discrete state layout.
-_TORQUE, _STATUS, _CLF, _FAULTS, _DOMAIN, _ENTRY = slice(0, 2), 2, 3, 4, 5, 6
-_STATE_SIZE = 7
+_TORQUE, _STATUS, _CLF, _FAULTS, _DOMAIN, _ENTRY, _ANGLES, _STILL = slice(0, 2), 2, 3, 4, 5, 6, slice(7, 9), slice(9, 11)
+_STATE_SIZE = 11
 
 
 class ProsthesisController(LeafSystem):
@@ -176,7 +204,7 @@ class ProsthesisController(LeafSystem):
             (ports.ENCODERS, ports.ENCODERS_SIZE), (ports.IMU, ports.IMU_SIZE),
             (ports.LOAD_CELL, ports.LOAD_CELL_SIZE), (ports.INSOLE, ports.INSOLE_SIZE), (ports.DOMAIN, 1))]
         initial = np.zeros(_STATE_SIZE)
-        initial[_DOMAIN] = -1.0
+        initial[_DOMAIN], initial[_ANGLES] = -1.0, np.nan
         self._state = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         for name, size, rows in ((ports.PROSTHESIS_TORQUE, ports.PROSTHESIS_TORQUE_SIZE, _TORQUE),
@@ -191,12 +219,14 @@ class ProsthesisController(LeafSystem):
 
     def _update(self, context, discrete_state):
         x = context.get_discrete_state(self._state).get_value()
-        memory = Memory(int(x[_DOMAIN]), float(x[_ENTRY]), int(x[_FAULTS]))
+        memory = Memory(int(x[_DOMAIN]), float(x[_ENTRY]), int(x[_FAULTS]), tuple(x[_ANGLES]),
+                        tuple(int(n) for n in x[_STILL]))
         values = [port.Eval(context) for port in self._inputs]
         command = self.control.tick(context.get_time(), *values, memory=memory)
         new = np.empty(_STATE_SIZE)
         new[_TORQUE] = command.torque
         new[_STATUS], new[_CLF] = float(command.status), command.clf_value
         new[_FAULTS], new[_DOMAIN], new[_ENTRY] = command.memory.faults, command.memory.domain, command.memory.entry_time
+        new[_ANGLES], new[_STILL] = command.memory.angles, command.memory.still
         discrete_state.get_mutable_vector(self._state).SetFromVector(new)
         return EventStatus.Succeeded()

@@ -3,8 +3,8 @@ torque): input plausibility checks, fallback commands and the final clamp.
 
 Fallback ladder (each rung needs less than the one above): the QP → the gait's torque at the
 tick's phase plus saturated PD on the outputs (the outputs computable, the QP not; PD alone on a
-gait without nodes, ``prosthesis_controller``) → joint damping −d θ̇ (the encoder rates usable)
-→ zero.
+gait without nodes, ``prosthesis_controller``) → joint damping −d θ̇ (the encoder rates usable;
+also when an encoder is stuck) → zero.
 Commercial practice and ISO 22523 drop to a passive or damped mode on faults.
 """
 
@@ -24,6 +24,7 @@ class Status(IntEnum):
     BAD_STATE = 3  # encoders or IMU unusable → damping (or zero)
     BAD_DOMAIN = 4  # domain index not one the controller handles → damping
     BAD_OUTPUT = 5  # outputs non-finite (e.g. τ far outside the gait) → damping
+    STUCK_ENCODER = 6  # an encoder's count held while the thigh turns (``prosthesis_controller``) → damping
 
 
 def clamp(u, u_max: np.ndarray) -> np.ndarray:
