@@ -13,6 +13,9 @@ not measured and the dynamics are translation invariant — and q̄̇ = (v_x, v_
 in its state (the time the ``prosthesis_domain`` input last changed). The gait is a constructor
 argument (``gait.GaitLike``).
 
+A stuck-encoder watchdog runs before everything else (``ProsthesisControl._watch``): an encoder
+whose count holds while the thigh turns is stale, and the tick falls back to damping.
+
 When the QP modes cannot run their QP (forces unusable, or the QP failed) they fall back to the
 gait's own torque at the tick's phase plus PD (``safety``'s ladder). The feedforward needs the
 gait's nodes (an optimized gait file); on a Bézier-only gait the fallback is the PD alone. Why
@@ -142,9 +145,13 @@ class ProsthesisControl:
         free = (angles > self._stops[0]) & (angles < self._stops[1])
         turning = abs(float(np.asarray(imu, float).reshape(-1)[1])) > self.config.stuck_thigh_rate
         stuck = self.config.stuck_encoder_ticks
-        still = tuple(0 if a != before or not movable else n + 1 if turning or 0 < stuck <= n else n
-                      for a, before, n, movable in zip(angles, memory.angles, memory.still, free))
-        return tuple(float(a) for a in angles), still
+
+        def held(angle, before, ticks, movable):
+            if angle != before or not movable:
+                return 0
+            return ticks + 1 if turning or 0 < stuck <= ticks else ticks
+
+        return tuple(float(a) for a in angles), tuple(map(held, angles, memory.angles, memory.still, free))
 
     def _compute(self, t_in_domain, encoders, imu, load_cell, insole, index):
         """(status, torque, V) down the fallback ladder of ``safety``."""
