@@ -272,6 +272,7 @@ class Fallback(unittest.TestCase):
         t, status = walk.logs["qp_status"]
         ticks = loop.prosthesis.control.config.stuck_encoder_ticks
         caught = t > fault.onset_s + (ticks + 1) * TICK
+        self.assertGreater(caught.sum(), 100)  # the walk lasted well past the fault
         self.assertTrue(np.all(status[0][caught] == float(Status.STUCK_ENCODER)))
         self.assertTrue(np.all(status[0][t < fault.onset_s] != float(Status.STUCK_ENCODER)))
         _, torque = walk.logs["prosthesis_torque"]
