@@ -30,7 +30,7 @@ from pydrake.systems.framework import LeafSystem
 from hzd_drake.controllers.impedance_human import GAIT_TIME, GaitReference
 from hzd_drake.model import Model
 from hzd_drake.ports import SUPPORT_COORDINATES as BASE
-from hzd_drake.ports import SUPPORT_FORCE
+from hzd_drake.ports import STATE, SUPPORT_FORCE
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ class BaseSupport(LeafSystem):
         self.reference = GaitReference(model, gait)
         self.rows = [model.index(name) for name in BASE]
         self.nq = model.num_positions
-        self._state = self.DeclareVectorInputPort("state", 2 * self.nq)
+        self._state = self.DeclareVectorInputPort(STATE, 2 * self.nq)
         self._clock = self.DeclareVectorInputPort(GAIT_TIME, 1)
         self.DeclareVectorOutputPort(SUPPORT_FORCE, len(BASE), self._calc)
 

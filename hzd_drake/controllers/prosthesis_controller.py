@@ -168,18 +168,22 @@ class ProsthesisControl:
             return Status.BAD_OUTPUT, damping_torque(self.config, encoders, self.u_max), np.nan
         value = d.clf.V(xi)
 
-        pd = output_pd(s, d.A_joints, self.config, self.u_max)
+        def pd():  # the PD law (only computed when used)
+            return output_pd(s, d.A_joints, self.config, self.u_max)
+
+        def fallback():  # the QP modes' fallback: the gait's torque at the phase plus PD
+            return pd() if d.feedforward is None else clamp(d.feedforward(s.tau) + pd(), self.u_max)
+
         if d.qp is None:
-            return Status.OK, pd, value
-        fallback = pd if d.feedforward is None else clamp(d.feedforward(s.tau) + pd, self.u_max)
+            return Status.OK, pd(), value
         if self.mode == "sensor" and not self.limits.forces_ok(load_cell, insole):
-            return Status.BAD_FORCE, fallback, value
+            return Status.BAD_FORCE, fallback(), value
         terms = d.contacts.terms(self.model, q, v)
         solution = d.qp.solve(terms, s, d.clf, d.nu_pd(s, self.config), np.asarray(load_cell, float),
                               np.asarray(insole, float))
         self.last = (s, solution, terms)
         if not solution.success:
-            return Status.QP_FAILED, fallback, value
+            return Status.QP_FAILED, fallback(), value
         return Status.OK, solution.u, value
 
 
