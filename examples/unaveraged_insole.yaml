@@ -55,6 +55,15 @@ true_tracker:
   off_n: 2.0
   debounce_s: 0.003
   min_dwell_s: 0.01
+thigh_phase:
+  # The device's phase from its thigh IMU (hzd_drake/thigh_phase.py; closed_loop thigh_phase,
+  # `--thigh-phase`): not the paper's, which reads the foot contacts. Measured, not tuned per
+  # subject (docs/findings.md §6): a Gauss-Newton step toward the gait's (pitch, rate) loop.
+  gain_per_s: 3.0          # share of the step taken per second (3: ~1/3 s to lock)
+  rate_gain_per_s2: 1.0    # the pace estimate's gain
+  max_step_s: 0.05         # bound on one tick's step
+  regularization: 0.01     # rad²/s², keeps the step small where the loop is flat
+  rate_bounds: [0.7, 1.3]  # the wearer's pace relative to the gait's
 safety:
   # Hardware station safety layer (notes/anchors.md: watchdog, clamps, slew limits).
   period_s: 0.001

@@ -202,18 +202,24 @@ def cmd_experiment(args) -> None:
 
 def _diagnostics(args) -> dict:
     """``build_closed_loop``'s diagnostics from ``--wearer-clock`` and ``--support FX[,FZ]`` (the
-    handrail bounded at FX newtons fore-aft and FZ vertically, ``support.SupportConfig``)."""
+    handrail bounded at FX newtons fore-aft and FZ vertically, ``support.SupportConfig``), and
+    its device phase from the thigh IMU (``--thigh-phase``)."""
     from hzd_drake.support import SupportConfig
 
     support = SupportConfig(bound=(*args.support, 0.0)) if args.support else None
-    return {"wearer_clock": args.wearer_clock, "support": support}
+    return {"wearer_clock": args.wearer_clock, "thigh_phase": args.thigh_phase, "support": support}
 
 
 def _add_diagnostic_arguments(p, phase=None) -> None:
-    """``--wearer-clock`` (in the ``phase`` group if given) and ``--support``: what a run may
-    change from the paper's experiment to tell the wearer model's share of a fall."""
-    (phase or p).add_argument("--wearer-clock", action="store_true",
-                              help="diagnostic: give the prosthesis the gait's domain on the wearer's clock (an oracle)")
+    """``--wearer-clock`` and ``--thigh-phase`` (in the mutually exclusive ``phase`` group, a new
+    one if not given) and ``--support``: what a run may change from the paper's experiment to tell
+    the wearer model's share of a fall."""
+    phase = phase or p.add_mutually_exclusive_group()
+    phase.add_argument("--wearer-clock", action="store_true",
+                       help="diagnostic: give the prosthesis the gait's domain on the wearer's clock (an oracle)")
+    phase.add_argument("--thigh-phase", action="store_true",
+                       help="the prosthesis's domain from its thigh IMU's phase (hzd_drake.thigh_phase), "
+                            "not the paper's foot contacts")
     p.add_argument("--support", type=_support_bounds, metavar="FX[,FZ]",
                    help="diagnostic: a handrail toward the gait on the wearer's clock, at most FX newtons "
                         "fore-aft and FZ (default 0) vertically (hzd_drake.support)")

@@ -52,6 +52,7 @@ from hzd_drake.outputs import output_names
 from hzd_drake.render import standing_positions
 from hzd_drake.station import make_station
 from hzd_drake.support import BaseSupport, SupportConfig
+from hzd_drake.thigh_phase import ThighPhaseTracker
 
 TRANSLATION = ("q_x", "q_z")
 PROSTHESIS_JOINTS = ("theta_pk", "theta_pa")
@@ -176,7 +177,7 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
                       human_config: HumanControllerConfig | ImpedanceHumanConfig | None = None, station_config=None,
                       prosthesis_config=None, meshcat=None, limp_human: bool = False,
                       hardware_stub: bool = False, faults=(), human: str | None = None,
-                      true_domain: bool = False, wearer_clock: bool = False,
+                      true_domain: bool = False, wearer_clock: bool = False, thigh_phase: bool = False,
                       support: SupportConfig | None = None) -> ClosedLoop:
     """Station + prosthesis controller (``controller`` mode) + human controller (module docstring).
     ``limp_human`` feeds zero human torque to the plant (the controller still runs and is logged):
@@ -190,10 +191,12 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
     a device) feeds the prosthesis controller the station's contact-force domain instead of its
     insole tracker's; ``wearer_clock`` (a diagnostic too: an oracle no device has) feeds it the
     gait's domain at the impedance human's gait clock, so that its phase is the wearer's.
-    ``support`` (a diagnostic of the wearer model) adds the handrail of ``hzd_drake.support`` on
+    ``thigh_phase`` (a device option, not the paper's phase) feeds it the gait's domain at the
+    phase ``thigh_phase.ThighPhaseTracker`` reads from the thigh IMU the controller sees, faults
+    included. ``support`` (a diagnostic of the wearer model) adds the handrail of ``hzd_drake.support`` on
     the impedance human's clock, logged as ``support_force``."""
-    if true_domain and wearer_clock:
-        raise ValueError("true_domain and wearer_clock are two different phases for the prosthesis: pick one")
+    if sum((true_domain, wearer_clock, thigh_phase)) > 1:
+        raise ValueError("true_domain, wearer_clock and thigh_phase are different phases for the prosthesis: pick one")
     if support is not None and hardware_stub:
         raise ValueError("the support acts on the simulated plant; the hardware stub's emulator does not take it")
     builder = DiagramBuilder()
@@ -205,8 +208,9 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
     else:
         s = io = builder.AddNamedSystem("station", station.diagram)
     prosthesis_gait = with_hip_velocity(gait, prosthesis_v_hip)
-    prosthesis = builder.AddNamedSystem("prosthesis", ProsthesisController(
-        Model(subject, subsystem=True), prosthesis_gait, controller, prosthesis_config))
+    sub = Model(subject, subsystem=True)
+    prosthesis = builder.AddNamedSystem("prosthesis", ProsthesisController(sub, prosthesis_gait, controller,
+                                                                           prosthesis_config))
     model = Model(subject)
     human = builder.AddNamedSystem("human", _human_controller(model, gait, human, human_config))
     wiring = Wiring(builder, station, prosthesis.period, {name: io.GetOutputPort(name) for name in (
@@ -221,6 +225,11 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
         builder.Connect(human.GetOutputPort(GAIT_TIME), wearer.get_input_port())
         wiring.sensors[ports.DOMAIN] = wearer.get_output_port()
     insert_faults(faults, wiring)
+    if thigh_phase:
+        tracker = builder.AddNamedSystem("thigh_phase", ThighPhaseTracker(
+            model, sub, gait, station.config.thigh_phase, prosthesis.period, station.config.imu.period_s))
+        builder.Connect(wiring.sensors[ports.IMU], tracker.get_input_port())
+        wiring.sensors[ports.DOMAIN] = tracker.GetOutputPort(ports.DOMAIN)
     for name, port in wiring.sensors.items():
         builder.Connect(port, prosthesis.GetInputPort(name))
     for name in (ports.STATE, TRUE_DOMAIN, f"{TRUE_DOMAIN}_time"):
@@ -246,10 +255,11 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
                       tuple(wiring.setup))
 
 
-def condition_label(wearer_clock: bool = False, support=None) -> str:
-    """What the diagnostics of ``build_closed_loop`` change from the paper's experiment, in words;
-    "" when nothing."""
+def condition_label(wearer_clock: bool = False, support=None, thigh_phase: bool = False) -> str:
+    """What the diagnostics and options of ``build_closed_loop`` change from the paper's
+    experiment, in words; "" when nothing."""
     parts = ["the wearer's clock as the prosthesis's phase"] if wearer_clock else []
+    parts += ["the prosthesis's phase from its thigh IMU"] if thigh_phase else []
     if support is not None:
         parts += [f"{axis} support ≤ {bound:g} {unit}" for axis, bound, unit in
                   zip(("fore-aft", "vertical", "pitch"), support.bound, ("N", "N", "N·m")) if bound > 0]

@@ -180,13 +180,14 @@ class CaseResult:
 
 def run_case(subject_number: int, controller: str, gait=None, cycles: int = 8, settle_cycles: int = 1,
              progress=print, faults=(), prosthesis_config=None, station_config=None, wearer_clock: bool = False,
-             support=None) -> CaseResult:
+             thigh_phase: bool = False, support=None) -> CaseResult:
     """Walk reference subject ``subject_number`` with ``controller`` for (settle_cycles + cycles)
     gait periods + a margin (``gait``: default the shipped gait) and analyse the ``cycles`` cycles
     after the settling ones (module docstring), with ``faults`` (``faults.Fault``) inserted and
     the controller and station configurations given (default: the shipped files).
     ``wearer_clock`` and ``support`` (a ``support.SupportConfig``) are the diagnostics of
-    ``build_closed_loop``; the result names them (``CaseResult.condition``).
+    ``build_closed_loop``, ``thigh_phase`` its device phase from the thigh IMU; the result names
+    them (``CaseResult.condition``).
 
     Over those cycles: knee/ankle RMSE (rad) of actual vs desired y^d (paper Table I) and vs the
     subject's human-data fits α^H at each sample's stride fraction (:func:`stride_fraction`: time
@@ -196,7 +197,7 @@ def run_case(subject_number: int, controller: str, gait=None, cycles: int = 8, s
     period = float(sum(gait.duration.values()))
     loop = build_closed_loop(REFERENCE_SUBJECTS[subject_number], gait, controller, faults=faults,
                              prosthesis_config=prosthesis_config, station_config=station_config,
-                             wearer_clock=wearer_clock, support=support)
+                             wearer_clock=wearer_clock, thigh_phase=thigh_phase, support=support)
     duration = (settle_cycles + cycles + MARGIN_PERIODS) * period
     progress(f"  subject {subject_number}, {LABELS[controller]}: simulating {duration:.2f} s "
              f"({settle_cycles} settling + {cycles} analysed cycles of {period:.3f} s)")
@@ -211,7 +212,7 @@ def run_case(subject_number: int, controller: str, gait=None, cycles: int = 8, s
     result = CaseResult(
         subject_number, controller, label, period, cycles, settle_cycles, walk, chosen, tracking, knee, ankle,
         knee_h, ankle_h, controller_ticks_not_ok(t_status, status[0], loop.prosthesis.period),
-        float(np.abs(walk.logs["prosthesis_torque"][1]).max()), condition_label(wearer_clock, support))
+        float(np.abs(walk.logs["prosthesis_torque"][1]).max()), condition_label(wearer_clock, support, thigh_phase))
     progress(f"    {result.completed_cycles}/{cycles} cycles"
              + (f", FELL at t = {walk.sim_time:.2f} s: {walk.fall_reason}" if walk.fell else ", no fall")
              + f"; RMSE knee {knee:.4f}, ankle {ankle:.4f} rad; realtime factor {walk.realtime_factor:.2f}")

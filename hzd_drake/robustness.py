@@ -69,7 +69,7 @@ class Run:
 def run_campaign(campaign: Campaign, progress=print, **configs) -> list[Run]:
     """Every run of ``campaign`` (module docstring), the baseline first in each subject × controller;
     ``configs``: :func:`experiment.run_case`'s ``prosthesis_config``, ``station_config`` and its
-    diagnostics ``wearer_clock`` and ``support``."""
+    diagnostics ``wearer_clock`` and ``support``, and ``thigh_phase``."""
     start, runs = time.perf_counter(), []
     total = len(campaign.subjects) * len(campaign.controllers) * (1 + len(campaign.faults))
     for subject in campaign.subjects:

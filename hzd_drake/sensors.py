@@ -97,6 +97,18 @@ class TrueTrackerConfig:
 
 
 @dataclass
+class ThighPhaseConfig:
+    """The device's phase from its thigh IMU (``thigh_phase``; not the paper's, which reads the
+    foot contacts): Gauss–Newton gain, rate-estimate gain, step bound, regularization."""
+
+    gain_per_s: float = 3.0
+    rate_gain_per_s2: float = 1.0
+    max_step_s: float = 0.05
+    regularization: float = 0.01
+    rate_bounds: list[float] = field(default_factory=lambda: [0.7, 1.3])
+
+
+@dataclass
 class SafetyConfig:
     period_s: float = 0.001
     missed_messages: float = 2.0
@@ -130,6 +142,7 @@ class StationConfig:
     insole: InsoleConfig = field(default_factory=InsoleConfig)
     prosthesis_tracker: ProsthesisTrackerConfig = field(default_factory=ProsthesisTrackerConfig)
     true_tracker: TrueTrackerConfig = field(default_factory=TrueTrackerConfig)
+    thigh_phase: ThighPhaseConfig = field(default_factory=ThighPhaseConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     socket: SocketConfig = field(default_factory=SocketConfig)
 
@@ -140,14 +153,15 @@ def load_config(path: Path | str = CONFIG_PATH) -> StationConfig:
     return load_strict(StationConfig, path, validate=check_config)
 
 
-_POSITIVE = {"counts_per_rev", "period_s", "scan_period_s", "nominal_stride_s", "missed_messages", "slew_nm_per_s"}
+_POSITIVE = {"counts_per_rev", "period_s", "scan_period_s", "nominal_stride_s", "missed_messages", "slew_nm_per_s",
+             "gain_per_s", "max_step_s", "regularization"}
 _SIGNED = {"pitch_bias_rad", "pitch_rate_bias_rad_s"}
 _FRACTIONS = {"unload_fraction", "lts_fraction"}
 
 
 def check_config(config: StationConfig) -> None:
-    """ValueError naming ``section.key`` for a value no station can run with: periods, rates
-    and limits > 0, fractions in (0, 1), ``average_scans`` ≥ 1, biases finite, everything else
+    """ValueError naming ``section.key`` for a value no station can run with: periods, rates,
+    gains and limits > 0, rate bounds around 1, fractions in (0, 1), ``average_scans`` ≥ 1, biases finite, everything else
     (noise, thresholds, times, seeds) ≥ 0, and each tracker's ``off_n`` < ``on_n``."""
     for section in fields(config):
         values = getattr(config, section.name)
@@ -156,6 +170,9 @@ def check_config(config: StationConfig) -> None:
             if f.name == "torque_limit_nm":
                 if len(x) != 2 or not all(limit > 0 for limit in x):
                     raise ValueError(f"{key} must be two limits > 0 (knee, ankle), got {x}")
+            elif f.name == "rate_bounds":
+                if len(x) != 2 or not 0 < x[0] <= 1 <= x[1]:
+                    raise ValueError(f"{key} must be [low, high] with 0 < low ≤ 1 ≤ high, got {x}")
             elif f.name in _SIGNED:
                 if not np.isfinite(x):
                     raise ValueError(f"{key} must be finite, got {x}")

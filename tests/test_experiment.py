@@ -208,6 +208,7 @@ class RealRun(unittest.TestCase):
         rows = list(csv.DictReader(io.StringIO(table_csv([fell, diagnostic]))))
         self.assertEqual([r["condition"] for r in rows], [f"paper; {label}", "paper"])
         self.assertEqual(condition_label(), "")
+        self.assertEqual(condition_label(thigh_phase=True), "the prosthesis's phase from its thigh IMU")
         self.assertEqual(condition_label(support=SupportConfig(bound=(100.0, 80.0, 0.0))),
                          "fore-aft support ≤ 100 N, vertical support ≤ 80 N")
 

@@ -104,13 +104,14 @@ DIAGNOSED = {"simulate": "hzd_drake.closed_loop.build_closed_loop", "experiment"
 @pytest.mark.parametrize("command", DIAGNOSED)
 def test_the_diagnostics_reach_the_closed_loop(tmp_path, command):
     out = ["--out", str(tmp_path / "results")] if command != "simulate" else []
-    for flags, expected in ((["--wearer-clock", "--support", "50"], (True, SupportConfig(bound=(50.0, 0.0, 0.0)))),
-                            (["--support", "100,80"], (False, SupportConfig(bound=(100.0, 80.0, 0.0)))),
-                            ([], (False, None))):
+    for flags, expected in ((["--wearer-clock", "--support", "50"], (True, False, SupportConfig(bound=(50.0, 0.0, 0.0)))),
+                            (["--thigh-phase", "--support", "100,80"],
+                             (False, True, SupportConfig(bound=(100.0, 80.0, 0.0)))),
+                            ([], (False, False, None))):
         with mock.patch(DIAGNOSED[command], side_effect=RuntimeError("stop")) as walk, \
                 pytest.raises(RuntimeError, match="stop"):
             cli.main([command, *flags, *out])
-        assert (walk.call_args.kwargs["wearer_clock"], walk.call_args.kwargs["support"]) == expected
+        assert tuple(walk.call_args.kwargs[k] for k in ("wearer_clock", "thigh_phase", "support")) == expected
 
 
 @pytest.mark.parametrize("command", DIAGNOSED)

@@ -1,0 +1,153 @@
+"""The device's phase from its thigh IMU (``hzd_drake.thigh_phase``): the gait's thigh loop
+against the plant's own socket kinematics, the estimator on a synthetic wearer (locking,
+pace, dropouts, acquisition), the System's extrapolation, and a closed-loop walk on it."""
+
+import dataclasses
+import unittest
+from pathlib import Path
+from unittest import mock
+
+import numpy as np
+
+from hzd_drake import ports, sensors
+from hzd_drake.closed_loop import GAIT_TIME, LOGGED, build_closed_loop, simulate
+from hzd_drake.controllers import config as controller_config
+from hzd_drake.gait import load_shipped_gait
+from hzd_drake.model import Model
+from hzd_drake.subject import REFERENCE_SUBJECTS
+from hzd_drake.support import SupportConfig
+from hzd_drake.thigh_phase import THIGH_PHASE, ThighLoop, ThighPhase, ThighPhaseTracker
+
+DT = 1.0 / 111.0
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def wrapped(a, b, period):
+    """a − b on the stride's circle, in (−period/2, period/2]."""
+    return (a - b + period / 2) % period - period / 2
+
+
+class Estimator(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.gait = load_shipped_gait(1)
+        cls.full, cls.sub = Model(REFERENCE_SUBJECTS[1]), Model(REFERENCE_SUBJECTS[1], subsystem=True)
+        cls.loop = ThighLoop(cls.full, cls.sub, cls.gait)
+        cls.config = sensors.ThighPhaseConfig()
+
+    def test_loop_is_the_socket_imu_of_the_gait(self):
+        """The splines against the IMU's truth (the socket body's pose and velocity in the plant) at
+        the gait's nodes, which are not among the spline's samples."""
+        context = self.full.plant.CreateDefaultContext()
+        for name, d in self.gait.domains.items():
+            for k in (1, len(d.t) // 2):
+                self.full.plant.SetPositionsAndVelocities(context, np.concatenate([d.q[k], d.v[k]]))
+                pitch, rate = sensors.imu_truth(self.full, context)[:2]
+                t = d.start + d.t[k]
+                self.assertAlmostEqual(float(self.loop.pitch(t)), pitch, delta=2e-3, msg=name)
+                self.assertAlmostEqual(float(self.loop.rate(t)), rate, delta=0.05, msg=name)
+
+    def follow(self, pace, t0_error, seconds, dropout=(), config=None):
+        """Run the estimator on a noiseless wearer at ``pace`` × the gait's rate, started
+        ``t0_error`` s off; the errors (s) of every tick and the last rate."""
+        estimator, state = ThighPhase(self.loop, config or self.config), (t0_error, 1.0, True)
+        errors, period = [], self.loop.period
+        for k in range(1, int(seconds / DT)):
+            truth = (pace * k * DT) % period
+            pitch, rate = self.loop.pitch(truth), pace * self.loop.rate(truth)
+            if any(a <= k * DT < b for a, b in dropout):
+                pitch = rate = np.nan
+            state = estimator.step(state, pitch, rate, DT)
+            errors.append(wrapped(state[0], truth, period))
+        return np.array(errors), state[1]
+
+    def test_locks_from_an_offset(self):
+        """Started 100 ms off either way: within 10 ms after a second; the rate estimate, kicked
+        by the start, settles over the next seconds."""
+        for offset in (0.1, -0.1):
+            errors, rate = self.follow(1.0, offset, 8.0)
+            self.assertLess(np.abs(errors[int(1.0 / DT):int(2.0 / DT)]).max(), 0.01)
+            self.assertLess(np.abs(errors[int(6.0 / DT):]).max(), 0.003)
+            self.assertAlmostEqual(rate, 1.0, delta=0.005)
+
+    def test_follows_a_slower_or_faster_wearer(self):
+        """The rate estimate takes up the pace (8 % off, subject 1's spread); on a fixed rate the
+        estimate would settle ~30 ms behind or ahead."""
+        fixed = dataclasses.replace(self.config, rate_gain_per_s2=0.0)
+        for pace in (0.92, 1.08):
+            errors, rate = self.follow(pace, 0.0, 8.0)
+            self.assertAlmostEqual(rate, pace, delta=0.01)
+            self.assertLess(np.abs(errors[int(6.0 / DT):]).max(), 0.005)
+            errors, rate = self.follow(pace, 0.0, 8.0, config=fixed)
+            self.assertEqual(rate, 1.0)
+            self.assertGreater(np.abs(errors[int(6.0 / DT):]).mean(), 0.02)
+
+    def test_dead_reckons_through_a_dropout(self):
+        errors, _ = self.follow(1.0, 0.0, 3.0, dropout=((1.0, 1.5),))
+        self.assertTrue(np.all(np.isfinite(errors)))
+        self.assertLess(np.abs(errors[int(0.5 / DT):int(1.5 / DT)]).max(), 0.005)  # rate was 1: exact
+        self.assertLess(np.abs(errors[-int(1.0 / DT):]).max(), 0.003)
+
+    def test_acquires_anywhere_on_the_stride(self):
+        estimator = ThighPhase(self.loop, self.config)
+        for truth in np.linspace(0.05, self.loop.period - 0.05, 7):
+            t, rate, locked = estimator.step((0.0, 1.0, False), self.loop.pitch(truth), self.loop.rate(truth), DT)
+            self.assertTrue(locked)
+            self.assertLess(abs(wrapped(t, truth, self.loop.period)), 0.03, msg=truth)
+        self.assertEqual(estimator.step((0.3, 1.0, False), np.nan, 0.0, DT), (0.3, 1.0, False))  # waits
+
+    def test_system_extrapolates_to_the_read(self):
+        """The output is the gait's domain at t̂ + r̂ (time since the update + half an IMU period)."""
+        tracker = ThighPhaseTracker(self.full, self.sub, self.gait, self.config, DT, imu_period_s=0.004)
+        context = tracker.CreateDefaultContext()
+        tracker.get_input_port().FixValue(context, np.zeros(ports.IMU_SIZE))
+        start = self.gait.domains["rts"].start - 0.004  # 4 ms before rts on the gait
+        context.SetDiscreteState(np.array([start, 1.1, 1.0, 2.0]))
+        context.SetTime(2.005)
+        phase = tracker.GetOutputPort(THIGH_PHASE).Eval(context)
+        self.assertAlmostEqual(phase[0], start + 1.1 * (0.005 + 0.002), places=12)
+        self.assertEqual(phase[1], 1.1)
+        self.assertEqual(tracker.GetOutputPort(ports.DOMAIN).Eval(context)[0], ports.DOMAIN_NAMES.index("rts"))
+        context.SetTime(2.0)  # at the update itself: 2.2 ms ahead, still rhs
+        self.assertEqual(tracker.GetOutputPort(ports.DOMAIN).Eval(context)[0], ports.DOMAIN_NAMES.index("rhs"))
+
+
+class Config(unittest.TestCase):
+    def test_bad_values_are_refused(self):
+        good = sensors.load_config()
+        for change in ({"rate_bounds": [1.1, 1.3]}, {"rate_bounds": [0.7]}, {"gain_per_s": 0.0},
+                       {"rate_gain_per_s2": -1.0}, {"max_step_s": 0.0}):
+            bad = dataclasses.replace(good, thigh_phase=dataclasses.replace(good.thigh_phase, **change))
+            with self.assertRaisesRegex(ValueError, "thigh_phase"):
+                sensors.check_config(bad)
+
+    def test_one_phase_source_at_a_time(self):
+        with self.assertRaisesRegex(ValueError, "pick one"):
+            build_closed_loop(REFERENCE_SUBJECTS[1], load_shipped_gait(1), thigh_phase=True, wearer_clock=True)
+
+
+class ClosedLoop(unittest.TestCase):
+    def test_device_phase_keeps_the_wearers_time(self):
+        """Subject 2, the stiff example configs, ≤ 100 N of handrail: 3 s on the thigh phase, no
+        fall, and every domain the device enters it enters within 40 ms of the wearer's clock
+        (the insole tracker is 200 ms early at lhs on such walks, findings §6)."""
+        subject, gait = REFERENCE_SUBJECTS[2], load_shipped_gait(2)
+        logged = dict(LOGGED, gait_time=("human", GAIT_TIME))
+        with mock.patch.dict(LOGGED, logged):
+            loop = build_closed_loop(
+                subject, gait, thigh_phase=True, support=SupportConfig(bound=(100.0, 100.0, 0.0)),
+                prosthesis_config=controller_config.load_config(EXAMPLES / "stiff_controller.yaml"),
+                station_config=sensors.load_config(EXAMPLES / "unaveraged_insole.yaml"))
+        walk = simulate(loop, 3.0)
+        self.assertFalse(walk.fell, walk.fall_reason)
+        t, clock = walk.logs["gait_time"]
+        wearer = np.array([ports.DOMAIN_NAMES.index(gait.domain_at(x)) for x in clock[0]])
+        t_device, device = walk.logs["prosthesis_domain"]
+        device = np.interp(t, t_device, device[0]).round().astype(int)
+        offsets = []
+        for d in range(len(ports.DOMAIN_NAMES)):
+            entered = t[1:][(wearer[1:] == d) & (wearer[:-1] != d)]
+            followed = t[1:][(device[1:] == d) & (device[:-1] != d)]
+            offsets += [followed[np.argmin(np.abs(followed - x))] - x for x in entered]
+        self.assertGreaterEqual(len(offsets), 10)
+        self.assertLess(np.abs(offsets).max(), 0.04, np.round(offsets, 3))
