@@ -52,7 +52,7 @@ from hzd_drake.outputs import output_names
 from hzd_drake.render import standing_positions
 from hzd_drake.station import make_station
 from hzd_drake.support import BaseSupport, SupportConfig
-from hzd_drake.thigh_phase import ThighPhaseTracker
+from hzd_drake.thigh_phase import THIGH_PHASE, ThighPhaseTracker
 
 TRANSLATION = ("q_x", "q_z")
 PROSTHESIS_JOINTS = ("theta_pk", "theta_pa")
@@ -225,6 +225,7 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
         builder.Connect(human.GetOutputPort(GAIT_TIME), wearer.get_input_port())
         wiring.sensors[ports.DOMAIN] = wearer.get_output_port()
     insert_faults(faults, wiring)
+    tracker = None
     if thigh_phase:
         tracker = builder.AddNamedSystem("thigh_phase", ThighPhaseTracker(
             model, sub, gait, station.config.thigh_phase, prosthesis.period, station.config.imu.period_s))
@@ -247,6 +248,8 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
     logged = dict(LOGGED)
     if handrail is not None:
         systems["support"], logged[ports.SUPPORT_FORCE] = handrail, ("support", ports.SUPPORT_FORCE)
+    if tracker is not None:
+        systems["thigh_phase"], logged[THIGH_PHASE] = tracker, ("thigh_phase", THIGH_PHASE)
     loggers = {log: LogVectorOutput(systems[system].GetOutputPort(port), builder, publish_period=step)
                for log, (system, port) in logged.items()}
     diagram = builder.Build()

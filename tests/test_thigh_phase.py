@@ -141,6 +141,11 @@ class ClosedLoop(unittest.TestCase):
         walk = simulate(loop, 3.0)
         self.assertFalse(walk.fell, walk.fall_reason)
         t, clock = walk.logs["gait_time"]
+        t_phase, phase = walk.logs[THIGH_PHASE]  # logged whenever the thigh phase runs
+        np.testing.assert_array_equal(t_phase, t)
+        error = wrapped(phase[0], clock[0] % gait.period, gait.period)
+        self.assertLess(np.abs(error[t > 1.0]).max(), 0.04)
+        self.assertTrue(np.all((phase[1] >= 0.7) & (phase[1] <= 1.3)))
         wearer = np.array([ports.DOMAIN_NAMES.index(gait.domain_at(x)) for x in clock[0]])
         t_device, device = walk.logs["prosthesis_domain"]
         device = np.interp(t, t_device, device[0]).round().astype(int)
