@@ -29,7 +29,9 @@ current domain was entered.
     its own successive foot strikes) after its toe-off. The controller's outputs share one
     time-based Bézier over lts + lhl (DESIGN §4), so this boundary is only bookkeeping.
   The thigh IMU was considered for both and not used: no thigh-angle or thigh-rate event marks
-  either contralateral event independently of the speed the human chooses.
+  either contralateral event independently of the speed the human chooses. ``thigh_phase``
+  reads the whole stride's phase from the thigh's (pitch, rate) loop instead, with a pace
+  estimate: an option of the closed loop, not the paper's contact-based domain.
 """
 
 from __future__ import annotations
