@@ -193,8 +193,8 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
     gait's domain at the impedance human's gait clock, so that its phase is the wearer's.
     ``thigh_phase`` (a device option, not the paper's phase) feeds it the gait's domain at the
     phase ``thigh_phase.ThighPhaseTracker`` reads from the thigh IMU the controller sees, faults
-    included. ``support`` (a diagnostic of the wearer model) adds the handrail of ``hzd_drake.support`` on
-    the impedance human's clock, logged as ``support_force``."""
+    included, logged as ``thigh_phase``. ``support`` (a diagnostic of the wearer model) adds the
+    handrail of ``hzd_drake.support`` on the impedance human's clock, logged as ``support_force``."""
     if sum((true_domain, wearer_clock, thigh_phase)) > 1:
         raise ValueError("true_domain, wearer_clock and thigh_phase are different phases for the prosthesis: pick one")
     if support is not None and hardware_stub:
