@@ -354,6 +354,11 @@ def cmd_simulate(args) -> None:
         out.update(support_rms_n=rms, support_peak_n=peak)
         lines.append(f"support: rms {rms[0]:.1f} N fore-aft, {rms[1]:.1f} N vertical; "
                      f"peak {peak[0]:.1f} N, {peak[1]:.1f} N")
+    if "thigh_phase" in result.extra:
+        phase = result.extra["thigh_phase"]
+        out.update(thigh_phase_median_ms=phase["median_ms"], thigh_phase_p95_abs_ms=phase["p95_abs_ms"])
+        lines.append(f"thigh phase against the wearer's clock: median {phase['median_ms']:+.1f} ms (+: device ahead), "
+                     f"95 % within {phase['p95_abs_ms']:.1f} ms")
     _print_result(args, out, lines)
 
 

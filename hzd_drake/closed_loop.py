@@ -250,6 +250,8 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
         systems["support"], logged[ports.SUPPORT_FORCE] = handrail, ("support", ports.SUPPORT_FORCE)
     if tracker is not None:
         systems["thigh_phase"], logged[THIGH_PHASE] = tracker, ("thigh_phase", THIGH_PHASE)
+        if human.HasOutputPort(GAIT_TIME):  # the simulated wearer's clock, to measure the estimate by
+            logged[GAIT_TIME] = ("human", GAIT_TIME)
     loggers = {log: LogVectorOutput(systems[system].GetOutputPort(port), builder, publish_period=step)
                for log, (system, port) in logged.items()}
     diagram = builder.Build()
@@ -376,7 +378,7 @@ def simulate(loop: ClosedLoop, duration: float, *, initial_state=None, criteria:
         domains_entered=int(entries.size), knee_rmse_rad=knee, ankle_rmse_rad=ankle,
         qp_failures=int(np.sum(logs["qp_status"][1][0] != Status.OK)),
         human_fallbacks=int(np.sum(logs["human_status"][1][0] >= HumanStatus.FALLBACK)),
-        extra=support_summary(logs),
+        extra=support_summary(logs) | phase_summary(logs, loop.gait),
     )
 
 
@@ -387,6 +389,18 @@ def support_summary(logs: dict) -> dict:
         return {}
     force = logs[ports.SUPPORT_FORCE][1]
     return {"support": {"rms": np.sqrt(np.mean(force ** 2, axis=1)).tolist(), "peak": np.abs(force).max(axis=1).tolist()}}
+
+
+def phase_summary(logs: dict, gait) -> dict:
+    """{"thigh_phase": {"median_ms", "p95_abs_ms"}} of the thigh phase's t̂ against the wearer's
+    clock (+: the device ahead of its wearer), over the run after its first second (the lock);
+    {} without the thigh phase or a wearer's clock."""
+    if THIGH_PHASE not in logs or GAIT_TIME not in logs:
+        return {}
+    t, phase, period = *logs[THIGH_PHASE], gait.period
+    error = (phase[0] - logs[GAIT_TIME][1][0] % period + period / 2) % period - period / 2
+    error = 1e3 * error[t >= min(1.0, t[-1])]
+    return {"thigh_phase": {"median_ms": float(np.median(error)), "p95_abs_ms": float(np.percentile(np.abs(error), 95))}}
 
 
 def prosthesis_rmse(loop: ClosedLoop, logs: dict, window: tuple[float, float] = (-np.inf, np.inf)) -> tuple[float, float]:

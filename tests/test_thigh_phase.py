@@ -5,12 +5,11 @@ pace, dropouts, acquisition), the System's extrapolation, and a closed-loop walk
 import dataclasses
 import unittest
 from pathlib import Path
-from unittest import mock
 
 import numpy as np
 
 from hzd_drake import ports, sensors
-from hzd_drake.closed_loop import GAIT_TIME, LOGGED, build_closed_loop, simulate
+from hzd_drake.closed_loop import build_closed_loop, simulate
 from hzd_drake.controllers import config as controller_config
 from hzd_drake.gait import load_shipped_gait
 from hzd_drake.model import Model
@@ -132,19 +131,20 @@ class ClosedLoop(unittest.TestCase):
         fall, and every domain the device enters it enters within 40 ms of the wearer's clock
         (the insole tracker is 200 ms early at lhs on such walks, findings §6)."""
         subject, gait = REFERENCE_SUBJECTS[2], load_shipped_gait(2)
-        logged = dict(LOGGED, gait_time=("human", GAIT_TIME))
-        with mock.patch.dict(LOGGED, logged):
-            loop = build_closed_loop(
-                subject, gait, thigh_phase=True, support=SupportConfig(bound=(100.0, 100.0, 0.0)),
-                prosthesis_config=controller_config.load_config(EXAMPLES / "stiff_controller.yaml"),
-                station_config=sensors.load_config(EXAMPLES / "unaveraged_insole.yaml"))
+        loop = build_closed_loop(
+            subject, gait, thigh_phase=True, support=SupportConfig(bound=(100.0, 100.0, 0.0)),
+            prosthesis_config=controller_config.load_config(EXAMPLES / "stiff_controller.yaml"),
+            station_config=sensors.load_config(EXAMPLES / "unaveraged_insole.yaml"))
         walk = simulate(loop, 3.0)
         self.assertFalse(walk.fell, walk.fall_reason)
         t, clock = walk.logs["gait_time"]
         t_phase, phase = walk.logs[THIGH_PHASE]  # logged whenever the thigh phase runs
         np.testing.assert_array_equal(t_phase, t)
-        error = wrapped(phase[0], clock[0] % gait.period, gait.period)
-        self.assertLess(np.abs(error[t > 1.0]).max(), 0.04)
+        error = wrapped(phase[0], clock[0] % gait.period, gait.period)[t >= 1.0]
+        self.assertLess(np.abs(error).max(), 0.04)
+        summary = walk.extra["thigh_phase"]  # what `simulate` reports
+        self.assertAlmostEqual(summary["median_ms"], 1e3 * np.median(error), places=9)
+        self.assertAlmostEqual(summary["p95_abs_ms"], 1e3 * np.percentile(np.abs(error), 95), places=9)
         self.assertTrue(np.all((phase[1] >= 0.7) & (phase[1] <= 1.3)))
         wearer = np.array([ports.DOMAIN_NAMES.index(gait.domain_at(x)) for x in clock[0]])
         t_device, device = walk.logs["prosthesis_domain"]
