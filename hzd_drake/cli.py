@@ -356,9 +356,10 @@ def cmd_simulate(args) -> None:
                      f"peak {peak[0]:.1f} N, {peak[1]:.1f} N")
     if "thigh_phase" in result.extra:
         phase = result.extra["thigh_phase"]
-        out.update(thigh_phase_median_ms=phase["median_ms"], thigh_phase_p95_abs_ms=phase["p95_abs_ms"])
+        out.update(thigh_phase_median_ms=phase["median_ms"], thigh_phase_p95_abs_ms=phase["p95_abs_ms"],
+                   thigh_phase_acquisitions=phase["acquisitions"])
         lines.append(f"thigh phase against the wearer's clock: median {phase['median_ms']:+.1f} ms (+: device ahead), "
-                     f"95 % within {phase['p95_abs_ms']:.1f} ms")
+                     f"95 % within {phase['p95_abs_ms']:.1f} ms; locked {phase['acquisitions']} time(s)")
     _print_result(args, out, lines)
 
 

@@ -392,15 +392,16 @@ def support_summary(logs: dict) -> dict:
 
 
 def phase_summary(logs: dict, gait) -> dict:
-    """{"thigh_phase": {"median_ms", "p95_abs_ms"}} of the thigh phase's t̂ against the wearer's
-    clock (+: the device ahead of its wearer), over the run after its first second (the lock);
-    {} without the thigh phase or a wearer's clock."""
+    """{"thigh_phase": {"median_ms", "p95_abs_ms", "acquisitions"}}: the thigh phase's t̂ against
+    the wearer's clock (+: the device ahead of its wearer) over the run after its first second
+    (the lock), and how often it acquired its lock; {} without the thigh phase or a wearer's clock."""
     if THIGH_PHASE not in logs or GAIT_TIME not in logs:
         return {}
     t, phase, period = *logs[THIGH_PHASE], gait.period
     error = (phase[0] - logs[GAIT_TIME][1][0] % period + period / 2) % period - period / 2
     error = 1e3 * error[t >= min(1.0, t[-1])]
-    return {"thigh_phase": {"median_ms": float(np.median(error)), "p95_abs_ms": float(np.percentile(np.abs(error), 95))}}
+    return {"thigh_phase": {"median_ms": float(np.median(error)), "p95_abs_ms": float(np.percentile(np.abs(error), 95)),
+                            "acquisitions": int(phase[2, -1])}}
 
 
 def prosthesis_rmse(loop: ClosedLoop, logs: dict, window: tuple[float, float] = (-np.inf, np.inf)) -> tuple[float, float]:

@@ -99,13 +99,16 @@ class TrueTrackerConfig:
 @dataclass
 class ThighPhaseConfig:
     """The device's phase from its thigh IMU (``thigh_phase``; not the paper's, which reads the
-    foot contacts): Gauss–Newton gain, rate-estimate gain, step bound, regularization."""
+    foot contacts): Gauss–Newton gain, rate-estimate gain, step bound, regularization, rate
+    bounds, and when a lost lock is re-acquired."""
 
     gain_per_s: float = 3.0
     rate_gain_per_s2: float = 1.0
     max_step_s: float = 0.05
     regularization: float = 0.01
     rate_bounds: list[float] = field(default_factory=lambda: [0.7, 1.3])
+    relock_ratio: float = 0.3
+    relock_ticks: int = 10
 
 
 @dataclass
@@ -154,9 +157,9 @@ def load_config(path: Path | str = CONFIG_PATH) -> StationConfig:
 
 
 _POSITIVE = {"counts_per_rev", "period_s", "scan_period_s", "nominal_stride_s", "missed_messages", "slew_nm_per_s",
-             "gain_per_s", "max_step_s", "regularization"}
+             "gain_per_s", "max_step_s", "regularization", "relock_ticks"}
 _SIGNED = {"pitch_bias_rad", "pitch_rate_bias_rad_s"}
-_FRACTIONS = {"unload_fraction", "lts_fraction"}
+_FRACTIONS = {"unload_fraction", "lts_fraction", "relock_ratio"}
 
 
 def check_config(config: StationConfig) -> None:

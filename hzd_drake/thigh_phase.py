@@ -17,7 +17,9 @@ takes a damped Gauss–Newton step toward the measured (P_m, R_m):
 with z = range(P) / range(R) weighting the rate as an angle. Where the loop is flat (the thigh
 still before heel strike) g is small and t̂ dead-reckons; a NaN sample dead-reckons too. The
 first finite sample acquires t̂ globally (the nearest point of the whole loop), so the walk may
-start anywhere. The rate term matters because a wearer walks slower or faster than the gait, and
+start anywhere. A lock is lost when, for ``relock_ticks`` ticks in a row, a point of the loop
+more than ``RELOCK_DISTANCE_S`` away fits the sample ``relock_ratio`` times better than t̂
+does (a start on a placeholder sample, a glitch): the next sample acquires again. The rate term matters because a wearer walks slower or faster than the gait, and
 its thigh rate scales with its pace (subject 1's wearer's clock ran at 0.92–1.08).
 
 Output: the gait's domain at t̂ extrapolated to the time the port is read plus half an IMU
@@ -38,8 +40,10 @@ from hzd_drake.model import Model
 from hzd_drake.sensors import ThighPhaseConfig
 
 THIGH_PHASE = "thigh_phase"
-"""[t̂, r̂]: the estimated gait time (s, within the stride) and rate, extrapolated to the read."""
+"""[t̂, r̂, n]: the estimated gait time (s, within the stride, extrapolated to the read), the
+pace estimate, and the number of acquisitions so far (1 after the first; more: lost locks)."""
 SAMPLE_S = 0.002  # spacing of the gait samples behind the splines
+RELOCK_DISTANCE_S = 0.1  # "elsewhere on the loop": farther than a few ticks' steps reach
 
 
 class ThighLoop:
@@ -63,33 +67,40 @@ class ThighLoop:
         self.z = float(np.ptp(P) / np.ptp(R))  # s: a pitch rate, weighted as an angle
         self._grid, self._P, self._R = t[:-1], P[:-1], R[:-1]
 
-    def nearest(self, pitch: float, rate: float) -> float:
-        """The gait time whose (P, R) is nearest the measurement, over the whole stride."""
+    def nearest(self, pitch: float, rate: float) -> tuple[float, float]:
+        """The gait time whose (P, R) is nearest the measurement over the whole stride, and that
+        distance (rad)."""
         d = (self._P - pitch) ** 2 + (self.z * (self._R - rate)) ** 2
-        return float(self._grid[int(np.argmin(d))])
+        k = int(np.argmin(d))
+        return float(self._grid[k]), float(np.sqrt(d[k]))
 
 
 class ThighPhase:
     """The estimator of the module docstring as a plain object: ``step`` per tick, ``now``
-    to read. State: (t̂, r̂, locked)."""
+    to read."""
 
     def __init__(self, loop: ThighLoop, config: ThighPhaseConfig):
         self.loop, self.config = loop, config
 
-    def step(self, state, pitch: float, rate: float, dt: float) -> tuple[float, float, bool]:
-        t, r, locked = float(state[0]), float(state[1]), bool(state[2])
+    def step(self, state, pitch: float, rate: float, dt: float) -> tuple[float, float, bool, int, int]:
+        """One tick from ``state``: (t̂, r̂, locked, ticks in a row the lock has looked lost,
+        acquisitions so far)."""
+        t, r, locked, off, acquisitions = float(state[0]), float(state[1]), bool(state[2]), int(state[3]), int(state[4])
         loop, c = self.loop, self.config
         if not (np.isfinite(pitch) and np.isfinite(rate)):
-            return (t + r * dt) % loop.period if locked else t, r, locked
-        if not locked:
-            return loop.nearest(pitch, rate), 1.0, True
+            return (t + r * dt) % loop.period if locked else t, r, locked, off, acquisitions
+        if not locked or off >= c.relock_ticks:
+            return loop.nearest(pitch, rate)[0], 1.0, True, 0, acquisitions + 1
         t = (t + r * dt) % loop.period
         e = np.array([pitch - loop.pitch(t), loop.z * (rate - r * loop.rate(t))])
+        elsewhere, distance = loop.nearest(pitch, rate)
+        far = abs((elsewhere - t + loop.period / 2) % loop.period - loop.period / 2) > RELOCK_DISTANCE_S
+        lost = far and distance < c.relock_ratio * np.hypot(*e)
         g = np.array([loop.pitch(t, 1), loop.z * r * loop.rate(t, 1)])
         delta = float(np.clip(g @ e / (g @ g + c.regularization), -c.max_step_s, c.max_step_s))
         t = (t + min(1.0, c.gain_per_s * dt) * delta) % loop.period
         r = float(np.clip(r + c.rate_gain_per_s2 * delta * dt, *c.rate_bounds))
-        return t, r, True
+        return t, r, True, off + 1 if lost else 0, acquisitions
 
     def now(self, state, elapsed: float, sample_age: float) -> float:
         """t̂ extrapolated by ``elapsed`` since the last step plus the sample's age."""
@@ -100,7 +111,7 @@ class ThighPhaseTracker(LeafSystem):
     """:class:`ThighPhase` as a periodic discrete update every ``period_s`` (the controller's).
 
     Input ``thigh_imu`` (``ports.IMU``). Outputs ``prosthesis_domain`` (the gait's domain at the
-    extrapolated t̂; ``ports.DOMAIN``) and ``thigh_phase`` ([t̂, r̂])."""
+    extrapolated t̂; ``ports.DOMAIN``) and ``thigh_phase`` (:data:`THIGH_PHASE`)."""
 
     def __init__(self, full: Model, sub: Model, gait, config: ThighPhaseConfig, period_s: float,
                  imu_period_s: float):
@@ -108,24 +119,25 @@ class ThighPhaseTracker(LeafSystem):
         self.gait, self.period, self.sample_age = gait, float(period_s), 0.5 * float(imu_period_s)
         self.estimator = ThighPhase(ThighLoop(full, sub, gait), config)
         self._imu = self.DeclareVectorInputPort(ports.IMU, ports.IMU_SIZE)
-        self._state = self.DeclareDiscreteState(np.array([0.0, 1.0, 0.0, 0.0]))  # t̂, r̂, locked, t_k
+        self._state = self.DeclareDiscreteState(np.array([0.0, 1.0, 0.0, 0.0, 0.0, 0.0]))  # step's state, t_k
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
         self.DeclareVectorOutputPort(ports.DOMAIN, 1, self._domain, {self.time_ticket(), self.all_state_ticket()})
-        self.DeclareVectorOutputPort(THIGH_PHASE, 2, self._phase, {self.time_ticket(), self.all_state_ticket()})
+        self.DeclareVectorOutputPort(THIGH_PHASE, 3, self._phase, {self.time_ticket(), self.all_state_ticket()})
 
     def _update(self, context, discrete_state):
         state = context.get_discrete_state(self._state).get_value()
         imu = self._imu.Eval(context)
-        t, r, locked = self.estimator.step(state[:3], imu[0], imu[1], self.period)
-        discrete_state.get_mutable_vector(self._state).SetFromVector([t, r, float(locked), context.get_time()])
+        step = self.estimator.step(state[:5], imu[0], imu[1], self.period)
+        discrete_state.get_mutable_vector(self._state).SetFromVector([*step, context.get_time()])
         return EventStatus.Succeeded()
 
     def _now(self, context) -> float:
         state = context.get_discrete_state(self._state).get_value()
-        return self.estimator.now(state, context.get_time() - state[3], self.sample_age)
+        return self.estimator.now(state, context.get_time() - state[5], self.sample_age)
 
     def _domain(self, context, output):
         output.SetFromVector([float(ports.DOMAIN_NAMES.index(self.gait.domain_at(self._now(context))))])
 
     def _phase(self, context, output):
-        output.SetFromVector([self._now(context), context.get_discrete_state(self._state).get_value()[1]])
+        state = context.get_discrete_state(self._state).get_value()
+        output.SetFromVector([self._now(context), state[1], state[4]])

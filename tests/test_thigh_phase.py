@@ -49,7 +49,7 @@ class Estimator(unittest.TestCase):
     def follow(self, pace, t0_error, seconds, dropout=(), config=None):
         """Run the estimator on a noiseless wearer at ``pace`` × the gait's rate, started
         ``t0_error`` s off; the errors (s) of every tick and the last rate."""
-        estimator, state = ThighPhase(self.loop, config or self.config), (t0_error, 1.0, True)
+        estimator, state = ThighPhase(self.loop, config or self.config), (t0_error, 1.0, True, 0, 1)
         errors, period = [], self.loop.period
         for k in range(1, int(seconds / DT)):
             truth = (pace * k * DT) % period
@@ -90,10 +90,32 @@ class Estimator(unittest.TestCase):
     def test_acquires_anywhere_on_the_stride(self):
         estimator = ThighPhase(self.loop, self.config)
         for truth in np.linspace(0.05, self.loop.period - 0.05, 7):
-            t, rate, locked = estimator.step((0.0, 1.0, False), self.loop.pitch(truth), self.loop.rate(truth), DT)
+            t, rate, locked, _, acquisitions = estimator.step((0.0, 1.0, False, 0, 0), self.loop.pitch(truth),
+                                                              self.loop.rate(truth), DT)
+            self.assertEqual(acquisitions, 1)
             self.assertTrue(locked)
             self.assertLess(abs(wrapped(t, truth, self.loop.period)), 0.03, msg=truth)
-        self.assertEqual(estimator.step((0.3, 1.0, False), np.nan, 0.0, DT), (0.3, 1.0, False))  # waits
+        self.assertEqual(estimator.step((0.3, 1.0, False, 0, 0), np.nan, 0.0, DT), (0.3, 1.0, False, 0, 0))  # waits
+
+    def test_a_lost_lock_is_acquired_again(self):
+        """Locked half a stride off (as on a placeholder first sample): the residual stays large,
+        and after ``relock_ticks`` ticks the estimator acquires again; walking on the gait's own
+        loop at 8 % off its pace never does."""
+        estimator, period = ThighPhase(self.loop, self.config), self.loop.period
+        state, counts, errors = (0.5 * period, 1.0, True, 0, 1), [], []
+        for k in range(1, int(2.0 / DT)):
+            truth = (k * DT) % period
+            state = estimator.step(state, self.loop.pitch(truth), self.loop.rate(truth), DT)
+            counts.append(state[3])
+            errors.append(wrapped(state[0], truth, period))
+        self.assertEqual(max(counts), self.config.relock_ticks)
+        self.assertEqual(state[4], 2)
+        self.assertLess(np.abs(errors[int(1.0 / DT):]).max(), 0.01)
+        state = (0.0, 1.0, True, 0, 1)
+        for k in range(1, int(3.0 / DT)):
+            truth = (0.92 * k * DT) % period
+            state = estimator.step(state, self.loop.pitch(truth), 0.92 * self.loop.rate(truth), DT)
+        self.assertEqual(state[4], 1)
 
     def test_system_extrapolates_to_the_read(self):
         """The output is the gait's domain at t̂ + r̂ (time since the update + half an IMU period)."""
@@ -101,11 +123,11 @@ class Estimator(unittest.TestCase):
         context = tracker.CreateDefaultContext()
         tracker.get_input_port().FixValue(context, np.zeros(ports.IMU_SIZE))
         start = self.gait.domains["rts"].start - 0.004  # 4 ms before rts on the gait
-        context.SetDiscreteState(np.array([start, 1.1, 1.0, 2.0]))
+        context.SetDiscreteState(np.array([start, 1.1, 1.0, 0.0, 1.0, 2.0]))
         context.SetTime(2.005)
         phase = tracker.GetOutputPort(THIGH_PHASE).Eval(context)
         self.assertAlmostEqual(phase[0], start + 1.1 * (0.005 + 0.002), places=12)
-        self.assertEqual(phase[1], 1.1)
+        self.assertEqual(list(phase[1:]), [1.1, 1.0])
         self.assertEqual(tracker.GetOutputPort(ports.DOMAIN).Eval(context)[0], ports.DOMAIN_NAMES.index("rts"))
         context.SetTime(2.0)  # at the update itself: 2.2 ms ahead, still rhs
         self.assertEqual(tracker.GetOutputPort(ports.DOMAIN).Eval(context)[0], ports.DOMAIN_NAMES.index("rhs"))
@@ -115,10 +137,21 @@ class Config(unittest.TestCase):
     def test_bad_values_are_refused(self):
         good = sensors.load_config()
         for change in ({"rate_bounds": [1.1, 1.3]}, {"rate_bounds": [0.7]}, {"gain_per_s": 0.0},
-                       {"rate_gain_per_s2": -1.0}, {"max_step_s": 0.0}):
+                       {"rate_gain_per_s2": -1.0}, {"max_step_s": 0.0}, {"relock_ratio": 1.0},
+                       {"relock_ticks": 0}):
             bad = dataclasses.replace(good, thigh_phase=dataclasses.replace(good.thigh_phase, **change))
             with self.assertRaisesRegex(ValueError, "thigh_phase"):
                 sensors.check_config(bad)
+
+    def test_runs_through_the_hardware_stub(self):
+        """Over LCM the tracker reads the hardware station's decoded IMU, as the controller does;
+        before the first message that is a placeholder (zeros), on which it locks and then, the
+        real samples fitting the loop elsewhere, locks again."""
+        loop = build_closed_loop(REFERENCE_SUBJECTS[1], load_shipped_gait(1), hardware_stub=True, thigh_phase=True)
+        walk = simulate(loop, 0.2)
+        _, phase = walk.logs[THIGH_PHASE]
+        self.assertTrue(np.all(np.isfinite(phase)))
+        self.assertGreaterEqual(phase[2, -1], 2)
 
     def test_one_phase_source_at_a_time(self):
         with self.assertRaisesRegex(ValueError, "pick one"):
@@ -145,7 +178,9 @@ class ClosedLoop(unittest.TestCase):
         summary = walk.extra["thigh_phase"]  # what `simulate` reports
         self.assertAlmostEqual(summary["median_ms"], 1e3 * np.median(error), places=9)
         self.assertAlmostEqual(summary["p95_abs_ms"], 1e3 * np.percentile(np.abs(error), 95), places=9)
+        self.assertEqual(summary["acquisitions"], 1)
         self.assertTrue(np.all((phase[1] >= 0.7) & (phase[1] <= 1.3)))
+        self.assertEqual(phase[2, -1], 1)  # locked once, never lost
         wearer = np.array([ports.DOMAIN_NAMES.index(gait.domain_at(x)) for x in clock[0]])
         t_device, device = walk.logs["prosthesis_domain"]
         device = np.interp(t, t_device, device[0]).round().astype(int)
