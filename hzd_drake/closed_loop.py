@@ -24,6 +24,7 @@ then projected onto J_h q̇ = 0.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -227,8 +228,8 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
     insert_faults(faults, wiring)
     tracker = None
     if thigh_phase:
-        tracker = builder.AddNamedSystem("thigh_phase", ThighPhaseTracker(
-            model, sub, gait, station.config.thigh_phase, prosthesis.period, station.config.imu.period_s))
+        tracker = builder.AddNamedSystem("thigh_phase", ThighPhaseTracker(  # the walk starts at rhs, τ = 0
+            model, sub, gait, station.config.thigh_phase, prosthesis.period, station.config.imu.period_s, 0.0))
         builder.Connect(wiring.sensors[ports.IMU], tracker.get_input_port())
         wiring.sensors[ports.DOMAIN] = tracker.GetOutputPort(ports.DOMAIN)
     for name, port in wiring.sensors.items():
@@ -392,16 +393,17 @@ def support_summary(logs: dict) -> dict:
 
 
 def phase_summary(logs: dict, gait) -> dict:
-    """{"thigh_phase": {"median_ms", "p95_abs_ms", "acquisitions"}}: the thigh phase's t̂ against
-    the wearer's clock (+: the device ahead of its wearer) over the run after its first second
-    (the lock), and how often it acquired its lock; {} without the thigh phase or a wearer's clock."""
+    """{"thigh_phase": {"median_ms", "p95_abs_ms", "lock_s"}}: the thigh phase's t̂ against the
+    wearer's clock (+: the device ahead of its wearer) over the run after its first second, and
+    when it locked (NaN: never); {} without the thigh phase or a wearer's clock."""
     if THIGH_PHASE not in logs or GAIT_TIME not in logs:
         return {}
     t, phase, period = *logs[THIGH_PHASE], gait.period
     error = (phase[0] - logs[GAIT_TIME][1][0] % period + period / 2) % period - period / 2
     error = 1e3 * error[t >= min(1.0, t[-1])]
+    locked = np.flatnonzero(phase[2] > 0)
     return {"thigh_phase": {"median_ms": float(np.median(error)), "p95_abs_ms": float(np.percentile(np.abs(error), 95)),
-                            "acquisitions": int(phase[2, -1])}}
+                            "lock_s": float(t[locked[0]]) if locked.size else math.nan}}
 
 
 def prosthesis_rmse(loop: ClosedLoop, logs: dict, window: tuple[float, float] = (-np.inf, np.inf)) -> tuple[float, float]:

@@ -100,15 +100,14 @@ class TrueTrackerConfig:
 class ThighPhaseConfig:
     """The device's phase from its thigh IMU (``thigh_phase``; not the paper's, which reads the
     foot contacts): Gauss–Newton gain, rate-estimate gain, step bound, regularization, rate
-    bounds, and when a lost lock is re-acquired."""
+    bounds, and how closely two samples must agree to acquire the lock."""
 
     gain_per_s: float = 3.0
     rate_gain_per_s2: float = 1.0
     max_step_s: float = 0.05
     regularization: float = 0.01
     rate_bounds: list[float] = field(default_factory=lambda: [0.7, 1.3])
-    relock_ratio: float = 0.3
-    relock_ticks: int = 10
+    acquire_window_s: float = 0.05
 
 
 @dataclass
@@ -157,9 +156,9 @@ def load_config(path: Path | str = CONFIG_PATH) -> StationConfig:
 
 
 _POSITIVE = {"counts_per_rev", "period_s", "scan_period_s", "nominal_stride_s", "missed_messages", "slew_nm_per_s",
-             "gain_per_s", "max_step_s", "regularization", "relock_ticks"}
+             "gain_per_s", "max_step_s", "regularization", "acquire_window_s"}
 _SIGNED = {"pitch_bias_rad", "pitch_rate_bias_rad_s"}
-_FRACTIONS = {"unload_fraction", "lts_fraction", "relock_ratio"}
+_FRACTIONS = {"unload_fraction", "lts_fraction"}
 
 
 def check_config(config: StationConfig) -> None:

@@ -49,7 +49,7 @@ class Estimator(unittest.TestCase):
     def follow(self, pace, t0_error, seconds, dropout=(), config=None):
         """Run the estimator on a noiseless wearer at ``pace`` × the gait's rate, started
         ``t0_error`` s off; the errors (s) of every tick and the last rate."""
-        estimator, state = ThighPhase(self.loop, config or self.config), (t0_error, 1.0, True, 0, 1)
+        estimator, state = ThighPhase(self.loop, config or self.config), (t0_error, 1.0, True, np.nan)
         errors, period = [], self.loop.period
         for k in range(1, int(seconds / DT)):
             truth = (pace * k * DT) % period
@@ -88,34 +88,43 @@ class Estimator(unittest.TestCase):
         self.assertLess(np.abs(errors[-int(1.0 / DT):]).max(), 0.003)
 
     def test_acquires_anywhere_on_the_stride(self):
-        estimator = ThighPhase(self.loop, self.config)
-        for truth in np.linspace(0.05, self.loop.period - 0.05, 7):
-            t, rate, locked, _, acquisitions = estimator.step((0.0, 1.0, False, 0, 0), self.loop.pitch(truth),
-                                                              self.loop.rate(truth), DT)
-            self.assertEqual(acquisitions, 1)
-            self.assertTrue(locked)
-            self.assertLess(abs(wrapped(t, truth, self.loop.period)), 0.03, msg=truth)
-        self.assertEqual(estimator.step((0.3, 1.0, False, 0, 0), np.nan, 0.0, DT), (0.3, 1.0, False, 0, 0))  # waits
-
-    def test_a_lost_lock_is_acquired_again(self):
-        """Locked half a stride off (as on a placeholder first sample): the residual stays large,
-        and after ``relock_ticks`` ticks the estimator acquires again; walking on the gait's own
-        loop at 8 % off its pace never does."""
+        """On the second of two consecutive samples that agree; a first sample alone never locks."""
         estimator, period = ThighPhase(self.loop, self.config), self.loop.period
-        state, counts, errors = (0.5 * period, 1.0, True, 0, 1), [], []
-        for k in range(1, int(2.0 / DT)):
-            truth = (k * DT) % period
-            state = estimator.step(state, self.loop.pitch(truth), self.loop.rate(truth), DT)
-            counts.append(state[3])
-            errors.append(wrapped(state[0], truth, period))
-        self.assertEqual(max(counts), self.config.relock_ticks)
-        self.assertEqual(state[4], 2)
-        self.assertLess(np.abs(errors[int(1.0 / DT):]).max(), 0.01)
-        state = (0.0, 1.0, True, 0, 1)
-        for k in range(1, int(3.0 / DT)):
-            truth = (0.92 * k * DT) % period
-            state = estimator.step(state, self.loop.pitch(truth), 0.92 * self.loop.rate(truth), DT)
-        self.assertEqual(state[4], 1)
+        for truth in np.linspace(0.05, period - 0.05, 7):
+            state = estimator.step((0.0, 1.0, False, np.nan), self.loop.pitch(truth), self.loop.rate(truth), DT)
+            self.assertFalse(state[2])
+            t, _, locked, _ = estimator.step(state, self.loop.pitch(truth + DT), self.loop.rate(truth + DT), DT)
+            self.assertTrue(locked)
+            self.assertLess(abs(wrapped(t, truth + DT, period)), 0.03, msg=truth)
+        state = estimator.step((0.3, 1.0, False, 0.5), np.nan, 0.0, DT)  # waits, and forgets the candidate
+        self.assertEqual(state[:3], (0.3, 1.0, False))
+        self.assertTrue(np.isnan(state[3]))
+
+    def test_a_placeholder_sample_does_not_take_the_lock(self):
+        """The hardware stub's zeros before its first message, then the walk from the gait's start:
+        locked on the first two real samples, at the real phase."""
+        estimator, state = ThighPhase(self.loop, self.config), (0.0, 1.0, False, np.nan)
+        state = estimator.step(state, 0.0, 0.0, DT)
+        for k in (1, 2):
+            state = estimator.step(state, self.loop.pitch(k * DT), self.loop.rate(k * DT), DT)
+        self.assertTrue(state[2])
+        self.assertLess(abs(wrapped(state[0], 2 * DT, self.loop.period)), 0.03)
+
+    def test_a_known_start_is_locked_from_the_first_tick(self):
+        """With ``initial_phase_s`` the estimate is that phase at t = 0, before and after the first
+        update on a sample of the gait there (the state is the previous tick's)."""
+        start = self.gait.domains["lhs"].start
+        tracker = ThighPhaseTracker(self.full, self.sub, self.gait, self.config, DT, 0.004, initial_phase_s=start)
+        context = tracker.CreateDefaultContext()
+        imu = np.array([self.loop.pitch(start), self.loop.rate(start), 0.0, 0.0])
+        tracker.get_input_port().FixValue(context, imu)
+        self.assertAlmostEqual(tracker.GetOutputPort(THIGH_PHASE).Eval(context)[0], start + 0.002, places=12)
+        state = context.get_mutable_discrete_state()
+        tracker.CalcForcedDiscreteVariableUpdate(context, state)
+        context.SetDiscreteState(state.get_vector().CopyToVector())
+        phase = tracker.GetOutputPort(THIGH_PHASE).Eval(context)
+        self.assertLess(abs(phase[0] - start - 0.002), 1e-3)
+        self.assertEqual(list(phase[1:]), [1.0, 1.0])
 
     def test_system_extrapolates_to_the_read(self):
         """The output is the gait's domain at t̂ + r̂ (time since the update + half an IMU period)."""
@@ -123,11 +132,11 @@ class Estimator(unittest.TestCase):
         context = tracker.CreateDefaultContext()
         tracker.get_input_port().FixValue(context, np.zeros(ports.IMU_SIZE))
         start = self.gait.domains["rts"].start - 0.004  # 4 ms before rts on the gait
-        context.SetDiscreteState(np.array([start, 1.1, 1.0, 0.0, 1.0, 2.0]))
+        context.SetDiscreteState(np.array([start, 1.1, 1.0, np.nan, 2.0]))
         context.SetTime(2.005)
         phase = tracker.GetOutputPort(THIGH_PHASE).Eval(context)
         self.assertAlmostEqual(phase[0], start + 1.1 * (0.005 + 0.002), places=12)
-        self.assertEqual(list(phase[1:]), [1.1, 1.0])
+        self.assertEqual(list(phase[1:]), [1.1, 1.0])  # r̂, locked
         self.assertEqual(tracker.GetOutputPort(ports.DOMAIN).Eval(context)[0], ports.DOMAIN_NAMES.index("rts"))
         context.SetTime(2.0)  # at the update itself: 2.2 ms ahead, still rhs
         self.assertEqual(tracker.GetOutputPort(ports.DOMAIN).Eval(context)[0], ports.DOMAIN_NAMES.index("rhs"))
@@ -137,21 +146,20 @@ class Config(unittest.TestCase):
     def test_bad_values_are_refused(self):
         good = sensors.load_config()
         for change in ({"rate_bounds": [1.1, 1.3]}, {"rate_bounds": [0.7]}, {"gain_per_s": 0.0},
-                       {"rate_gain_per_s2": -1.0}, {"max_step_s": 0.0}, {"relock_ratio": 1.0},
-                       {"relock_ticks": 0}):
+                       {"rate_gain_per_s2": -1.0}, {"max_step_s": 0.0}, {"acquire_window_s": 0.0}):
             bad = dataclasses.replace(good, thigh_phase=dataclasses.replace(good.thigh_phase, **change))
             with self.assertRaisesRegex(ValueError, "thigh_phase"):
                 sensors.check_config(bad)
 
     def test_runs_through_the_hardware_stub(self):
         """Over LCM the tracker reads the hardware station's decoded IMU, as the controller does;
-        before the first message that is a placeholder (zeros), on which it locks and then, the
-        real samples fitting the loop elsewhere, locks again."""
+        the placeholder of zeros before the first message moves the known start by one bounded
+        step at most."""
         loop = build_closed_loop(REFERENCE_SUBJECTS[1], load_shipped_gait(1), hardware_stub=True, thigh_phase=True)
-        walk = simulate(loop, 0.2)
-        _, phase = walk.logs[THIGH_PHASE]
-        self.assertTrue(np.all(np.isfinite(phase)))
-        self.assertGreaterEqual(phase[2, -1], 2)
+        walk = simulate(loop, 0.05)
+        t, phase = walk.logs[THIGH_PHASE]
+        self.assertTrue(np.all(phase[2] == 1))
+        self.assertLess(np.abs(wrapped(phase[0], t, loop.gait.period)).max(), 0.01)
 
     def test_one_phase_source_at_a_time(self):
         with self.assertRaisesRegex(ValueError, "pick one"):
@@ -178,9 +186,9 @@ class ClosedLoop(unittest.TestCase):
         summary = walk.extra["thigh_phase"]  # what `simulate` reports
         self.assertAlmostEqual(summary["median_ms"], 1e3 * np.median(error), places=9)
         self.assertAlmostEqual(summary["p95_abs_ms"], 1e3 * np.percentile(np.abs(error), 95), places=9)
-        self.assertEqual(summary["acquisitions"], 1)
+        self.assertLess(summary["lock_s"], 0.03)
         self.assertTrue(np.all((phase[1] >= 0.7) & (phase[1] <= 1.3)))
-        self.assertEqual(phase[2, -1], 1)  # locked once, never lost
+        self.assertTrue(np.all(phase[2, t >= 0.03] == 1))  # locked from the second tick on
         wearer = np.array([ports.DOMAIN_NAMES.index(gait.domain_at(x)) for x in clock[0]])
         t_device, device = walk.logs["prosthesis_domain"]
         device = np.interp(t, t_device, device[0]).round().astype(int)

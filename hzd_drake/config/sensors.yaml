@@ -61,8 +61,7 @@ thigh_phase:
   max_step_s: 0.05         # bound on one tick's step
   regularization: 0.01     # rad²/s², keeps the step small where the loop is flat
   rate_bounds: [0.7, 1.3]  # the wearer's pace relative to the gait's
-  relock_ratio: 0.3        # a point of the loop > 0.1 s away fitting 1/0.3 times better ...
-  relock_ticks: 10         # ... 10 ticks (90 ms) in a row is a lost lock: acquire again
+  acquire_window_s: 0.05   # two consecutive samples' nearest gait times agree this well: lock
 safety:
   # Hardware station safety layer (notes/anchors.md: watchdog, clamps, slew limits).
   period_s: 0.001
