@@ -359,7 +359,8 @@ def cmd_simulate(args) -> None:
         out.update(thigh_phase_median_ms=phase["median_ms"], thigh_phase_p95_abs_ms=phase["p95_abs_ms"],
                    thigh_phase_lock_s=phase["lock_s"])
         lines.append(f"thigh phase against the wearer's clock: median {phase['median_ms']:+.1f} ms (+: device ahead), "
-                     f"95 % within {phase['p95_abs_ms']:.1f} ms; locked at {phase['lock_s']:.3f} s")
+                     f"95 % within {phase['p95_abs_ms']:.1f} ms; "
+                     + (f"locked at {phase['lock_s']:.3f} s" if math.isfinite(phase["lock_s"]) else "never locked"))
     _print_result(args, out, lines)
 
 

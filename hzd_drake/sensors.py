@@ -163,8 +163,9 @@ _FRACTIONS = {"unload_fraction", "lts_fraction"}
 
 def check_config(config: StationConfig) -> None:
     """ValueError naming ``section.key`` for a value no station can run with: periods, rates,
-    gains and limits > 0, rate bounds around 1, fractions in (0, 1), ``average_scans`` ≥ 1, biases finite, everything else
-    (noise, thresholds, times, seeds) ≥ 0, and each tracker's ``off_n`` < ``on_n``."""
+    gains and limits > 0, rate bounds around 1, fractions in (0, 1), ``average_scans`` ≥ 1,
+    biases finite, everything else (noise, thresholds, times, seeds) ≥ 0, and each tracker's
+    ``off_n`` < ``on_n``."""
     for section in fields(config):
         values = getattr(config, section.name)
         for f in fields(values):
