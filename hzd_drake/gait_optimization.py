@@ -20,6 +20,7 @@ from hzd_drake.collocation import F_SCALE, U_SCALE, GaitProgram
 from hzd_drake.domain_dynamics import constraint_jacobian
 from hzd_drake.human_data import DOMAIN_PERCENT, JOINTS
 from hzd_drake.phase import delta_row
+from hzd_drake.scaled_program import scaled_program
 
 SOLVERS = {"ipopt": IpoptSolver, "snopt": SnoptSolver}
 
@@ -171,13 +172,15 @@ def max_violation(program: GaitProgram, x: np.ndarray) -> float:
 
 def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 3000, tolerance: float = 1e-6,
           optimality_tolerance: float = 1e-3, verbose: bool = False, initial_guess=None,
-          solver_options: dict | None = None) -> SolveReport:
+          solver_options: dict | None = None, scales: np.ndarray | None = None) -> SolveReport:
     """Solve from ``initial_guess`` (a seed dict, or a decision vector; default: the human-data
     seed) with IPOPT or SNOPT. ``tolerance`` bounds the constraint violation, which is what
     makes the result a gait; ``optimality_tolerance`` the (scaled) KKT error — loose, because
     with the limited-memory Hessian Drake gives IPOPT the last digits of optimality cost far
     more iterations than they are worth. ``solver_options`` (name → value) are set last, so they
-    override these defaults (IPOPT's and SNOPT's own option names)."""
+    override these defaults (IPOPT's and SNOPT's own option names). With ``scales`` (one factor
+    per decision variable, e.g. :func:`variable_scales`) the solver works on x̂ = x / scales
+    (``scaled_program``); the report is in the program's own variables."""
     if solver not in SOLVERS:
         raise ValueError(f"solver must be one of {sorted(SOLVERS)}, got {solver!r}")
     if isinstance(initial_guess, np.ndarray):
@@ -220,7 +223,11 @@ def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 
         options.SetOption(sid, name, value)
     start = time.perf_counter()
     try:
-        result = engine.Solve(program.prog, program.prog.GetInitialGuess(program.prog.decision_variables()), options)
+        x0 = program.prog.GetInitialGuess(program.prog.decision_variables())
+        if scales is None:
+            result = engine.Solve(program.prog, x0, options)
+        else:
+            result = engine.Solve(scaled_program(program.prog, scales), x0 / scales, options)
     except RuntimeError as error:  # Drake reports a refused option name or value only here
         if "option" not in str(error):
             raise
@@ -230,7 +237,7 @@ def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 
     status = str(details.ConvertStatusToString()) if solver == "ipopt" else _snopt_status(details.info)
     iterations = _ipopt_iterations(log.read()) if solver == "ipopt" else None  # SNOPT flushes its file late
     log.close()
-    x = result.GetSolution()
+    x = result.GetSolution() if scales is None else scales * result.GetSolution()
     return SolveReport(solver, result.is_success(), status, iterations, elapsed, result.get_optimal_cost(),
                        max_violation(program, x), x)
 
@@ -281,6 +288,28 @@ def guess_from_gait(program: GaitProgram, gait) -> np.ndarray:
             put(dv.lam, quadratic(d.lam) / F_SCALE)
     gait.put_parameters(program, put)
     return x
+
+
+SCALE_FLOOR = 1e-3
+"""The smallest factor :func:`variable_scales` gives, in each variable's own unit: a coordinate at
+rest in a start, such as a locked sole's spring, keeps a scale the solver can still move it on."""
+
+
+def variable_scales(program: GaitProgram, x: np.ndarray, floor: float = SCALE_FLOOR) -> np.ndarray:
+    """Scale factors for ``solve(scales=...)``: per domain and coordinate, the RMS over the nodes
+    of q, q̇ and q̈ in ``x`` (at least ``floor``); 1 for every other variable (û, λ̂ and Λ̂ are
+    already scaled by constants, ``collocation``; scaling them by their RMS too changed nothing,
+    150 iterations against 149, docs/findings.md §3). ``x`` must be a solved gait's resample
+    (``guess_from_gait``): from the human-data seed, whose springs and accelerations are not the
+    solution's, the scaled first stage wandered on both subjects (infeasibility still 15 after 430
+    iterations)."""
+    prog, scales = program.prog, np.ones(program.prog.num_vars())
+    for dv in program.domains:
+        for block in (dv.q, dv.v, dv.a):
+            for column in block.T:
+                index = prog.FindDecisionVariableIndices(list(column))
+                scales[index] = max(float(np.sqrt(np.mean(np.square(x[index])))), floor)
+    return scales
 
 
 def _simpson_quadratic(t_nodes: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -7,6 +7,11 @@ wander off on finer meshes (subject 2 on 4 intervals: the restoration phase dive
 coarse solution the finer problem starts feasible to ~1e-1 and converges. The finer mesh is what
 makes the gait reproducible: on the exact hybrid model, 8 intervals reproduce the single-support
 domains of subject 1's gait to |Δq̇| < 0.1 at the next guard, 4 intervals to ~1.
+
+The stages after the first solve in variables scaled to the previous gait's sizes
+(``gait_optimization.variable_scales``): on the last stage that cut IPOPT's iterations 2–3 × (subject
+2: 410 → 149 from the same start; docs/findings.md §3). The seed's stage is not scaled: its sizes are
+not the solution's, and scaled by them it wandered.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ from dataclasses import dataclass
 
 from hzd_drake.collocation import GaitOptions, GaitProgram
 from hzd_drake.gait import Gait
-from hzd_drake.gait_optimization import SolveReport, guess_from_gait, solve
+from hzd_drake.gait_optimization import SolveReport, guess_from_gait, solve, variable_scales
 
 COARSEST_INTERVALS = 2
 SHIPPED_INTERVALS = 8  # the mesh of the shipped gaits, and the command line's default
@@ -49,11 +54,13 @@ class Stage:
 
 def optimize(subject, data, options: GaitOptions, solver: str = "ipopt", *, warm_start: Gait | None = None,
              human_data_path=None, progress=print, solver_options: dict | None = None,
-             **solve_options) -> tuple[Gait, list[Stage]]:
+             scale_variables: bool = True, **solve_options) -> tuple[Gait, list[Stage]]:
     """The gait on ``options.intervals`` intervals from the seed through ``mesh_sequence``, or,
     with ``warm_start``, in one solve from that gait. The returned gait records the final solve,
     with the solve time of all stages. ``solver_options`` go to every stage, over
-    ``COARSE_IPOPT_OPTIONS`` and ``LAST_IPOPT_OPTIONS``."""
+    ``COARSE_IPOPT_OPTIONS`` and ``LAST_IPOPT_OPTIONS``. Every stage that starts from a gait
+    solves in variables scaled to that gait's sizes (``scale_variables``;
+    ``gait_optimization.variable_scales``); the seed's stage does not."""
     meshes = [options.intervals] if warm_start is not None else mesh_sequence(options.intervals)
     gait, stages, start = warm_start, [], time.perf_counter()
     for intervals in meshes:
@@ -61,9 +68,11 @@ def optimize(subject, data, options: GaitOptions, solver: str = "ipopt", *, warm
         stage_options = defaults | (solver_options or {})
         program = GaitProgram(subject, data, dataclasses.replace(options, intervals=intervals))
         guess = None if gait is None else guess_from_gait(program, gait)
+        scales = None if guess is None or not scale_variables else variable_scales(program, guess)
         progress(f"{subject.name}: {intervals} intervals per domain, {program.prog.num_vars()} variables; "
                  f"solving with {solver} from {'the human-data seed' if gait is None else 'the previous gait'} ...")
-        report = solve(program, solver, initial_guess=guess, solver_options=stage_options, **solve_options)
+        report = solve(program, solver, initial_guess=guess, solver_options=stage_options, scales=scales,
+                       **solve_options)
         stages.append(Stage(intervals, report))
         progress(f"  {report.status} in {report.solve_time_s:.1f} s, {report.iterations} iterations, "
                  f"violation {report.max_constraint_violation:.1e}")

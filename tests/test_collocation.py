@@ -198,10 +198,12 @@ class CoarseSolveTest(unittest.TestCase):
         from pathlib import Path
 
         from hzd_drake.gait import Gait
-        from hzd_drake.gait_optimization import guess_from_gait, max_violation, solve
+        from hzd_drake.gait_optimization import guess_from_gait, max_violation, solve, variable_scales
+
+        from hzd_drake.optimize import COARSE_IPOPT_OPTIONS
 
         program = GaitProgram(REFERENCE_SUBJECTS[1], subject_data(1), GaitOptions(intervals=2))
-        report = solve(program, "ipopt")
+        report = solve(program, "ipopt", solver_options=COARSE_IPOPT_OPTIONS)  # optimize's first stage
         self.assertTrue(report.success, report.status)
         gait = Gait.from_solution(program, report)
         self.assertLessEqual(gait.max_constraint_violation, 1e-6)
@@ -212,6 +214,12 @@ class CoarseSolveTest(unittest.TestCase):
         self.assertLessEqual(max_violation(program, x), 1e-6)
         self.assertGreater(gait.stride_length, 0.3)  # it walks forward
         self.assertTrue(0.5 < gait.period < 2.0)
+        # Re-solved from its own file in variables scaled to it (as optimize's later stages are):
+        # the same optimum, the report back in the program's own variables.
+        again = solve(program, "ipopt", initial_guess=x, scales=variable_scales(program, x))
+        self.assertTrue(again.success, again.status)
+        self.assertLessEqual(max_violation(program, again.x), 1e-6)
+        self.assertAlmostEqual(again.cost, report.cost, delta=1e-3 * report.cost)
 
 
 class MeshRefinementGuessTest(unittest.TestCase):
@@ -245,7 +253,7 @@ class MeshContinuationOptionsTest(unittest.TestCase):
     """``optimize`` gives IPOPT's coarse stages the longer L-BFGS memory and the last one the
     monotone μ, and the user's solver options override both on every stage."""
 
-    def stage_options(self, solver, **kwargs):
+    def solve_calls(self, solver, **kwargs):
         from unittest import mock
 
         from hzd_drake import optimize as opt
@@ -253,11 +261,20 @@ class MeshContinuationOptionsTest(unittest.TestCase):
         report = mock.Mock(success=True, status="ok", solve_time_s=0.0, iterations=1, max_constraint_violation=0.0)
         with mock.patch.object(opt, "solve", return_value=report) as solve, \
                 mock.patch.object(opt, "GaitProgram"), mock.patch.object(opt, "guess_from_gait"), \
+                mock.patch.object(opt, "variable_scales", return_value="scales"), \
                 mock.patch.object(opt.Gait, "from_solution"):
             stages = opt.optimize(REFERENCE_SUBJECTS[1], None, GaitOptions(intervals=8), solver,
                                   progress=lambda line: None, **kwargs)[1]
         self.assertEqual([st.intervals for st in stages], [2, 4, 8])
-        return [call.kwargs["solver_options"] for call in solve.call_args_list]
+        return solve.call_args_list
+
+    def stage_options(self, solver, **kwargs):
+        return [call.kwargs["solver_options"] for call in self.solve_calls(solver, **kwargs)]
+
+    def test_stages_from_a_gait_solve_in_scaled_variables_the_seed_stage_does_not(self):
+        self.assertEqual([call.kwargs["scales"] for call in self.solve_calls("ipopt")], [None, "scales", "scales"])
+        unscaled = self.solve_calls("snopt", scale_variables=False)
+        self.assertEqual([call.kwargs["scales"] for call in unscaled], [None, None, None])
 
     def test_coarse_ipopt_stages_get_the_longer_memory_the_last_the_monotone_barrier(self):
         from hzd_drake.optimize import COARSE_IPOPT_OPTIONS, LAST_IPOPT_OPTIONS
