@@ -199,7 +199,6 @@ class CoarseSolveTest(unittest.TestCase):
 
         from hzd_drake.gait import Gait
         from hzd_drake.gait_optimization import guess_from_gait, max_violation, solve, variable_scales
-
         from hzd_drake.optimize import COARSE_IPOPT_OPTIONS
 
         program = GaitProgram(REFERENCE_SUBJECTS[1], subject_data(1), GaitOptions(intervals=2))
