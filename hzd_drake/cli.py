@@ -251,8 +251,8 @@ def cmd_optimize(args) -> None:
     options = GaitOptions(intervals=args.intervals, period_bounds=(low, high), max_torque_jump_nm=args.max_torque_jump)
     gait, stages = optimize(subject, data, options, args.solver, warm_start=warm,
                             human_data_path=args.human_data, progress=lambda line: print(line, flush=True),
-                            max_iterations=args.max_iterations, tolerance=args.tolerance, verbose=not args.quiet,
-                            solver_options=dict(args.solver_option))
+                            tolerance=args.tolerance, verbose=not args.quiet, solver_options=dict(args.solver_option),
+                            **({} if args.max_iterations is None else {"max_iterations": args.max_iterations}))
     gait.save(out)
     report = stages[-1].report
     result = {
@@ -495,7 +495,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stride period × the scaled stride time (default 0.5 2: free; 0.9 1.1 paces it)")
     p.add_argument("--max-torque-jump", type=_positive_float, metavar="NM",
                    help="bound every torque's jump at a domain switch, N·m (default: free)")
-    p.add_argument("--max-iterations", type=_positive_int, default=3000)
+    p.add_argument("--max-iterations", type=_positive_int,
+                   help="per stage (default 3000; a coarse IPOPT stage tries its long L-BFGS memory for 400 first)")
     p.add_argument("--tolerance", type=_positive_float, default=1e-6)
     p.add_argument("--solver-option", action="append", type=_solver_option, default=[], metavar="NAME=VALUE",
                    help="an option of the solver, by its own name (repeatable; e.g. limited_memory_max_history=20)")

@@ -31,6 +31,11 @@ COARSE_IPOPT_OPTIONS = {"limited_memory_max_history": 100}
 (docs/findings.md §3): subject 1, 2 intervals 496 → 120 iterations, 4 intervals 479 → 107. On
 the 8-interval stage it slows IPOPT instead (each iteration's low-rank solves grow with the
 mesh), so that stage keeps IPOPT's default of 6."""
+COARSE_MAX_ITERATIONS = 400
+"""How long a coarse IPOPT stage runs on the long memory before it is solved again from the same
+start with IPOPT's default memory. The reference subjects' first stage needs 120–132 iterations on
+100 pairs; issue 4's 1.65 m, 60 kg subject cycled there past 1840 and converges on the default 6
+in 691 (docs/findings.md §3)."""
 LAST_IPOPT_OPTIONS = {"mu_strategy": "monotone"}
 """IPOPT on the last stage (and a warm-started solve): Fiacco–McCormick μ. Drake's adaptive μ
 rose and fell again for hundreds of iterations there: subject 1's 8 intervals took 1416
@@ -60,7 +65,9 @@ def optimize(subject, data, options: GaitOptions, solver: str = "ipopt", *, warm
     with the solve time of all stages. ``solver_options`` go to every stage, over
     ``COARSE_IPOPT_OPTIONS`` and ``LAST_IPOPT_OPTIONS``. Every stage that starts from a gait
     solves in variables scaled to that gait's sizes (``scale_variables``;
-    ``gait_optimization.variable_scales``); the seed's stage does not."""
+    ``gait_optimization.variable_scales``); the seed's stage does not. A coarse IPOPT stage that
+    has not converged on the long memory within ``COARSE_MAX_ITERATIONS`` is solved again on IPOPT's
+    default memory."""
     meshes = [options.intervals] if warm_start is not None else mesh_sequence(options.intervals)
     gait, stages, start = warm_start, [], time.perf_counter()
     for intervals in meshes:
@@ -71,8 +78,17 @@ def optimize(subject, data, options: GaitOptions, solver: str = "ipopt", *, warm
         scales = None if guess is None or not scale_variables else variable_scales(program, guess)
         progress(f"{subject.name}: {intervals} intervals per domain, {program.prog.num_vars()} variables; "
                  f"solving with {solver} from {'the human-data seed' if gait is None else 'the previous gait'} ...")
+        # The long memory under a cap, then the default memory: unless the user chose either.
+        retry = (defaults is COARSE_IPOPT_OPTIONS and "max_iterations" not in solve_options
+                 and not set(COARSE_IPOPT_OPTIONS) & set(solver_options or {}))
+        capped = {"max_iterations": COARSE_MAX_ITERATIONS} if retry else {}
         report = solve(program, solver, initial_guess=guess, solver_options=stage_options, scales=scales,
-                       **solve_options)
+                       **capped, **solve_options)
+        if retry and not report.success:
+            progress(f"  {report.status} after {report.iterations} iterations on the long L-BFGS memory; "
+                     f"again with IPOPT's default memory ...")
+            report = solve(program, solver, initial_guess=guess, solver_options=solver_options or {}, scales=scales,
+                           **solve_options)
         stages.append(Stage(intervals, report))
         progress(f"  {report.status} in {report.solve_time_s:.1f} s, {report.iterations} iterations, "
                  f"violation {report.max_constraint_violation:.1e}")

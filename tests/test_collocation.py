@@ -275,6 +275,28 @@ class MeshContinuationOptionsTest(unittest.TestCase):
         unscaled = self.solve_calls("snopt", scale_variables=False)
         self.assertEqual([call.kwargs["scales"] for call in unscaled], [None, None, None])
 
+    def test_a_coarse_stage_that_fails_on_the_long_memory_is_solved_again_on_the_default(self):
+        from unittest import mock
+
+        from hzd_drake import optimize as opt
+
+        failed = mock.Mock(success=False, status="Maximum_Iterations_Exceeded", solve_time_s=0.0, iterations=400,
+                           max_constraint_violation=1.0)
+        solved = mock.Mock(success=True, status="ok", solve_time_s=0.0, iterations=1, max_constraint_violation=0.0)
+        with mock.patch.object(opt, "solve", side_effect=[failed, solved, solved]) as solve, \
+                mock.patch.object(opt, "GaitProgram"), mock.patch.object(opt, "guess_from_gait"), \
+                mock.patch.object(opt, "variable_scales", return_value=None), \
+                mock.patch.object(opt.Gait, "from_solution"):
+            stages = opt.optimize(REFERENCE_SUBJECTS[1], None, GaitOptions(intervals=4), "ipopt",
+                                  progress=lambda line: None)[1]
+        calls = solve.call_args_list
+        self.assertEqual([st.report for st in stages], [solved, solved])
+        self.assertEqual((calls[0].kwargs["solver_options"], calls[0].kwargs["max_iterations"]),
+                         (opt.COARSE_IPOPT_OPTIONS, opt.COARSE_MAX_ITERATIONS))
+        self.assertEqual(calls[1].kwargs["solver_options"], {})  # IPOPT's defaults, no cap
+        self.assertNotIn("max_iterations", calls[1].kwargs)
+        self.assertEqual(calls[2].kwargs["solver_options"], opt.LAST_IPOPT_OPTIONS)
+
     def test_coarse_ipopt_stages_get_the_longer_memory_the_last_the_monotone_barrier(self):
         from hzd_drake.optimize import COARSE_IPOPT_OPTIONS, LAST_IPOPT_OPTIONS
 
