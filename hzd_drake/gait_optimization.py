@@ -301,8 +301,8 @@ def variable_scales(program: GaitProgram, x: np.ndarray, floor: float = SCALE_FL
     already scaled by constants, ``collocation``; scaling them by their RMS too changed nothing,
     150 iterations against 149, docs/findings.md §3). ``x`` must be a solved gait's resample
     (``guess_from_gait``): from the human-data seed, whose springs and accelerations are not the
-    solution's, the scaled first stage wandered on both subjects (infeasibility still 15 after 430
-    iterations)."""
+    solution's, the scaled first stage wandered on both subjects (primal infeasibility still 3–31
+    over iterations 400–430)."""
     prog, scales = program.prog, np.ones(program.prog.num_vars())
     for dv in program.domains:
         for block in (dv.q, dv.v, dv.a):

@@ -2,7 +2,7 @@
 
 Why: IPOPT's L-BFGS Hessian starts from a multiple of the identity in the variables it is given,
 so variables of very different sizes cost it iterations. The gait NLP's accelerations reach
-10²  rad/s² while its shoe springs move by 10⁻³ m; with q, q̇ and q̈ scaled to order one, the
+10² rad/s² while its shoe springs move by 10⁻³ m; with q, q̇ and q̈ scaled to order one, the
 8-interval stage took 145 iterations instead of 410 from the same start, to the same optimum
 (docs/findings.md §3). Drake 1.51's ``IpoptSolver`` ignores ``SetVariableScaling`` (it warns
 that it does not support it), so the change of variables is made here, binding by binding, on
