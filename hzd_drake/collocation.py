@@ -428,8 +428,11 @@ class GaitProgram:
             swinging = [all(sole(c).body() != sole(p).body() for c in dv.contacts) for p in free]
             floor[:, swinging] = self.options.swing_clearance_m * np.sin(np.pi * s)[:, None]
         f = self.functions.heights(free)
+        # At a height guard's last node the struck point's row repeats the guard's equality
+        # (``_add_guard``), a dependent active row. Left out, it cost IPOPT iterations (subject 1's
+        # last stage 246 → 475, subject 2's 173 → 245; docs/findings.md §3), so it stays.
         for k in range(self.options.nodes):
-            self.prog.AddConstraint(f, floor[k], np.full(len(free), np.inf), dv.q[k])
+            self.prog.AddConstraint(f, floor[k], np.full(len(free), np.inf), dv.q[k], description=f"clearance_{dv.name}[{k}]")
 
     def _swing_half(self, dv: DomainVariables) -> int | None:
         """0 or 1: which of its swing's two domains ``dv`` is (the first has a sole that the
@@ -453,7 +456,8 @@ class GaitProgram:
         if guard.kind != "height":
             return
         last = self.options.nodes - 1
-        self.prog.AddConstraint(self.functions.heights([guard.point]), [0.0], [0.0], dv.q[last])
+        self.prog.AddConstraint(self.functions.heights([guard.point]), [0.0], [0.0], dv.q[last],
+                                description=f"guard_{dv.name}")
         if not self._leaving(dv):
             self.prog.AddConstraint(self.functions.vertical_velocity(guard.point), [-np.inf],
                                     [-self.options.strike_speed_mps], np.concatenate([dv.q[last], dv.v[last]]),
