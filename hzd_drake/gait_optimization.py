@@ -217,8 +217,9 @@ def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 
         # integer storage", drake#23032); Drake ≥ 1.42 honours these.
         options.SetOption(sid, "Total integer workspace", 10**7)
         options.SetOption(sid, "Total real workspace", 10**7)
-        if verbose:
-            options.SetOption(sid, "Print file", "/dev/stdout")
+        # No "Print file" for ``verbose``: Drake 1.51's SNOPT writes only its banner there, and on
+        # /dev/stdout, a terminal or a pipe, its Fortran open seeks and the process died
+        # ("Fortran runtime error: Illegal seek"). The stages' own lines are the progress.
     for name, value in (solver_options or {}).items():
         options.SetOption(sid, name, value)
     start = time.perf_counter()

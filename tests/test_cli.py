@@ -89,3 +89,18 @@ class ModelAndExperimentTest(unittest.TestCase):
                              sorted((s, c) for s in (1, 2) for c in ("sensor", "no-sensor", "pd")))
             self.assertIn("Table I", Path(tmp, "table_I.md").read_text())
             self.assertEqual([p.name for p in Path(tmp).iterdir() if p.name.startswith(".")], [])
+
+
+class OptimizeTest(unittest.TestCase):
+    def test_snopt_runs_with_its_output_on_a_pipe(self):
+        """SNOPT's print file on /dev/stdout made its Fortran open seek, and on a pipe or a
+        terminal the process died ("Fortran runtime error: Illegal seek")."""
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp, "gait.json")
+            r = run("optimize", "--subject", "1", "--intervals", "1", "--solver", "snopt", "--max-iterations", "2",
+                    "--out", str(out), "--json")
+            self.assertNotIn("Fortran runtime error", r.stderr)
+            result = last_json(r.stdout)
+            self.assertEqual(result["solver"], "snopt")
+            self.assertEqual(result["stages"][0]["intervals"], 1)
+            self.assertTrue(out.exists())
