@@ -13,6 +13,7 @@ coordinates, which the paper-named ``index`` skips (``SOCKET_JOINT``).
 
 from __future__ import annotations
 
+import logging
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
@@ -82,6 +83,13 @@ def ground_springs(urdf_text: str) -> dict[str, float]:
     """Joint name → stiffness from the URDF's ``<hzd:ground_spring>`` elements."""
     root = ET.fromstring(urdf_text)
     return {el.get("joint"): float(el.get("stiffness")) for el in root.iter(f"{{{urdf.HZD_NAMESPACE}}}ground_spring")}
+
+
+def _not_the_half_space_notice(record: logging.LogRecord) -> bool:
+    """Drake 1.51 warns at the first contact query that a rigid half space has no representation
+    for deformable contact (drake#21124). This model has no deformable bodies: the warning only
+    alarmed every walk's output."""
+    return not record.getMessage().startswith("Rigid (non-deformable) half spaces are not currently supported")
 
 
 class Model:
@@ -157,6 +165,9 @@ class Model:
             [socket.stiffness_n_per_m] * 3, [socket.damping_n_s_per_m] * 3))
 
     def _add_ground(self) -> None:
+        drake_log = logging.getLogger("drake")
+        if _not_the_half_space_notice not in drake_log.filters:
+            drake_log.addFilter(_not_the_half_space_notice)
         props = ProximityProperties()
         AddContactMaterial(
             dissipation=0.0, point_stiffness=GROUND_STIFFNESS_N_PER_M,

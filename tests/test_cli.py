@@ -104,3 +104,24 @@ class OptimizeTest(unittest.TestCase):
             self.assertEqual(result["solver"], "snopt")
             self.assertEqual(result["stages"][0]["intervals"], 1)
             self.assertTrue(out.exists())
+
+
+class SimulateTest(unittest.TestCase):
+    def test_a_walk_prints_no_drake_warning(self):
+        """Drake 1.51 warned at every walk's first contact query that the ground half space has
+        no deformable-contact representation; the model has no deformable bodies, so the model
+        filters that one message (``model._not_the_half_space_notice``), and only that one."""
+        r = run("simulate", "--subject", "1", "--controller", "pd", "--steps", "1", "--json")
+        self.assertEqual(r.returncode, 0, r.stderr)
+        self.assertNotIn("WARNING:drake", r.stderr)
+
+    def test_the_filter_drops_that_notice_only(self):
+        import logging
+
+        from hzd_drake.model import _not_the_half_space_notice
+
+        record = lambda message: logging.LogRecord("drake", logging.WARNING, "", 0, message, None, None)
+        self.assertFalse(_not_the_half_space_notice(record(
+            "Rigid (non-deformable) half spaces are not currently supported for deformable contact; "
+            "registration is allowed, but no contact data will be reported.")))
+        self.assertTrue(_not_the_half_space_notice(record("Rigid bodies collide")))
