@@ -342,7 +342,9 @@ class _FallMonitor:
         if not np.all(np.isfinite(x)):
             self.reason = "non-finite state"
         elif x[self.z] < self.min_height:
-            self.reason = f"hip height {x[self.z]:.3f} m below {self.min_height:.3f} m"
+            # The monitor runs every step, so the height is just below the bound: say the bound.
+            self.reason = (f"hip below {self.min_height:.3f} m, "
+                           f"{self.criteria.hip_height_fraction:.0%} of its standing height")
         elif abs(x[self.pitch]) > self.criteria.max_abs_torso_pitch:
             self.reason = f"torso pitch {x[self.pitch]:.2f} rad beyond ±{self.criteria.max_abs_torso_pitch} rad"
         elif stuck > self.criteria.stuck_s:
