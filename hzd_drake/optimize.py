@@ -36,6 +36,12 @@ COARSE_MAX_ITERATIONS = 400
 start with IPOPT's default memory. The reference subjects' first stage needs 120–132 iterations on
 100 pairs; issue 4's 1.65 m, 60 kg subject cycled there past 1840 and converges on the default 6
 in 691 (docs/findings.md §3)."""
+SNOPT_SEED_OPTIONS = {"Major step limit": 0.2}
+"""SNOPT on the seed's stage: steps of at most 0.2 (SNOPT's default is 2). From the seed its first
+steps were too long: with the default, subject 1's 2 intervals were declared infeasible after 10 s
+(15f919c) or had not ended after 5 min (session 15); with 0.2 both subjects' 2 intervals solve in
+24–40 s. Later stages keep the default: on subject 1's 4 intervals 0.2 took 397 s where the
+default stopped infeasible in 12 s, and neither got the 8 intervals through (docs/findings.md §3)."""
 LAST_IPOPT_OPTIONS = {"mu_strategy": "monotone"}
 """IPOPT on the last stage (and a warm-started solve): Fiacco–McCormick μ. Drake's adaptive μ
 rose and fell again for hundreds of iterations there: subject 1's 8 intervals took 1416
@@ -63,7 +69,7 @@ def optimize(subject, data, options: GaitOptions, solver: str = "ipopt", *, warm
     """The gait on ``options.intervals`` intervals from the seed through ``mesh_sequence``, or,
     with ``warm_start``, in one solve from that gait. The returned gait records the final solve,
     with the solve time of all stages. ``solver_options`` go to every stage, over
-    ``COARSE_IPOPT_OPTIONS`` and ``LAST_IPOPT_OPTIONS``. Every stage that starts from a gait
+    ``COARSE_IPOPT_OPTIONS``, ``LAST_IPOPT_OPTIONS`` and ``SNOPT_SEED_OPTIONS``. Every stage that starts from a gait
     solves in variables scaled to that gait's sizes (``scale_variables``;
     ``gait_optimization.variable_scales``); the seed's stage does not. A coarse IPOPT stage that
     has not converged on the long memory within ``COARSE_MAX_ITERATIONS`` is solved again on IPOPT's
@@ -71,7 +77,10 @@ def optimize(subject, data, options: GaitOptions, solver: str = "ipopt", *, warm
     meshes = [options.intervals] if warm_start is not None else mesh_sequence(options.intervals)
     gait, stages, start = warm_start, [], time.perf_counter()
     for intervals in meshes:
-        defaults = {} if solver != "ipopt" else COARSE_IPOPT_OPTIONS if intervals < meshes[-1] else LAST_IPOPT_OPTIONS
+        if solver == "snopt":
+            defaults = SNOPT_SEED_OPTIONS if gait is None else {}
+        else:
+            defaults = COARSE_IPOPT_OPTIONS if intervals < meshes[-1] else LAST_IPOPT_OPTIONS
         stage_options = defaults | (solver_options or {})
         program = GaitProgram(subject, data, dataclasses.replace(options, intervals=intervals))
         guess = None if gait is None else guess_from_gait(program, gait)

@@ -250,7 +250,8 @@ class MeshRefinementGuessTest(unittest.TestCase):
 
 class MeshContinuationOptionsTest(unittest.TestCase):
     """``optimize`` gives IPOPT's coarse stages the longer L-BFGS memory and the last one the
-    monotone μ, and the user's solver options override both on every stage."""
+    monotone μ, SNOPT's seed stage a step limit, and the user's solver options override these on
+    every stage."""
 
     def solve_calls(self, solver, **kwargs):
         from unittest import mock
@@ -301,7 +302,13 @@ class MeshContinuationOptionsTest(unittest.TestCase):
         from hzd_drake.optimize import COARSE_IPOPT_OPTIONS, LAST_IPOPT_OPTIONS
 
         self.assertEqual(self.stage_options("ipopt"), [COARSE_IPOPT_OPTIONS, COARSE_IPOPT_OPTIONS, LAST_IPOPT_OPTIONS])
-        self.assertEqual(self.stage_options("snopt"), [{}, {}, {}])
+
+    def test_snopt_takes_short_steps_from_the_seed_only(self):
+        from hzd_drake.optimize import SNOPT_SEED_OPTIONS
+
+        self.assertEqual(self.stage_options("snopt"), [SNOPT_SEED_OPTIONS, {}, {}])
+        override = self.stage_options("snopt", solver_options={"Major step limit": 1.0})
+        self.assertEqual(override, [{"Major step limit": 1.0}] * 3)
 
     def test_user_options_override_on_every_stage(self):
         options = self.stage_options("ipopt", solver_options={"limited_memory_max_history": 12, "mu_strategy": "adaptive"})
