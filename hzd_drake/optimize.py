@@ -99,7 +99,8 @@ def optimize(subject, data, options: GaitOptions, solver: str = "ipopt", *, warm
             report = solve(program, solver, initial_guess=guess, solver_options=solver_options or {}, scales=scales,
                            **solve_options)
         stages.append(Stage(intervals, report))
-        progress(f"  {report.status} in {report.solve_time_s:.1f} s, {report.iterations} iterations, "
+        count = "" if report.iterations is None else f"{report.iterations} iterations, "  # SNOPT's is unknown
+        progress(f"  {report.status} in {report.solve_time_s:.1f} s, {count}"
                  f"violation {report.max_constraint_violation:.1e}")
         gait = Gait.from_solution(program, report, human_data_path=human_data_path)
         if not report.success:

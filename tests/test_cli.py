@@ -100,6 +100,7 @@ class OptimizeTest(unittest.TestCase):
             r = run("optimize", "--subject", "1", "--intervals", "1", "--solver", "snopt", "--max-iterations", "2",
                     "--out", str(out), "--json")
             self.assertNotIn("Fortran runtime error", r.stderr)
+            self.assertNotIn("None iterations", r.stdout)  # SNOPT does not report its count
             result = last_json(r.stdout)
             self.assertEqual(result["solver"], "snopt")
             self.assertEqual(result["stages"][0]["intervals"], 1)
