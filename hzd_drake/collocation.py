@@ -432,7 +432,8 @@ class GaitProgram:
         # (``_add_guard``), a dependent active row. Left out, it cost IPOPT iterations (subject 1's
         # last stage 246 → 475, subject 2's 173 → 245; docs/findings.md §3), so it stays.
         for k in range(self.options.nodes):
-            self.prog.AddConstraint(f, floor[k], np.full(len(free), np.inf), dv.q[k], description=f"clearance_{dv.name}[{k}]")
+            self.prog.AddConstraint(f, floor[k], np.full(len(free), np.inf), dv.q[k],
+                                    description=f"clearance_{dv.name}[{k}]")
 
     def _swing_half(self, dv: DomainVariables) -> int | None:
         """0 or 1: which of its swing's two domains ``dv`` is (the first has a sole that the

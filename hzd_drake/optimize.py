@@ -69,8 +69,8 @@ def optimize(subject, data, options: GaitOptions, solver: str = "ipopt", *, warm
     """The gait on ``options.intervals`` intervals from the seed through ``mesh_sequence``, or,
     with ``warm_start``, in one solve from that gait. The returned gait records the final solve,
     with the solve time of all stages. ``solver_options`` go to every stage, over
-    ``COARSE_IPOPT_OPTIONS``, ``LAST_IPOPT_OPTIONS`` and ``SNOPT_SEED_OPTIONS``. Every stage that starts from a gait
-    solves in variables scaled to that gait's sizes (``scale_variables``;
+    ``COARSE_IPOPT_OPTIONS``, ``LAST_IPOPT_OPTIONS`` and ``SNOPT_SEED_OPTIONS``. Every stage that
+    starts from a gait solves in variables scaled to that gait's sizes (``scale_variables``;
     ``gait_optimization.variable_scales``); the seed's stage does not. A coarse IPOPT stage that
     has not converged on the long memory within ``COARSE_MAX_ITERATIONS`` is solved again on IPOPT's
     default memory."""
