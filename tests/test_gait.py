@@ -336,3 +336,16 @@ class ShippedGaitTest(unittest.TestCase):
 
 if __name__ == "__main__":
     unittest.main()
+
+
+class FineMeshExampleGaitsTest(unittest.TestCase):
+    """``examples/gaits``: both subjects on 16 intervals (docs/findings.md §3, session 15), kept
+    for the fixed-point work. They must still be gaits of today's model."""
+
+    def test_they_load_for_today_s_model_and_satisfy_their_program(self):
+        folder = Path(__file__).parents[1] / "examples" / "gaits"
+        for number in (1, 2):
+            with self.subTest(subject=number):
+                gait = Gait.load(folder / f"subject{number}_16_intervals.json", reference_subject(number))
+                self.assertEqual(gait.options.intervals, 16)
+                self.assertLess(gait.reevaluate(gait.program()), 1e-6)
