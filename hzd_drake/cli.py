@@ -453,7 +453,7 @@ def cmd_stability(args) -> None:
     subject = subject_from_args(args)
     report = certify(subject, _gait_for(args, subject), epsilon=args.epsilon, accuracy=args.accuracy,
                      fd_step=args.fd_step, newton_steps=args.newton_steps, check_fd_step=args.fd_check,
-                     workers=args.workers)
+                     workers=args.workers, lock_swing_springs=args.lock_swing_springs)
     result = report.to_json()
     lines = [f"fixed-point error at the gait's state {report.fixed_point_error}, after refinement "
              f"{report.refined_fixed_point_error}",
@@ -511,6 +511,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fd-check", action="store_true", help="also a 10x larger step (doubles the cost)")
     p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
                    help="processes for the Jacobian's cycles (default: one per CPU)")
+    p.add_argument("--lock-swing-springs", action="store_true",
+                   help="hold an unloaded sole's ground spring at rest, as the gait NLP does (default: free)")
     p = command("simulate", cmd_simulate, "closed-loop walking of one subject and controller")
     p.add_argument("--controller", choices=("sensor", "no-sensor", "pd"), default="sensor")
     p.add_argument("--steps", type=_positive_int, default=8, help="step cycles to walk")

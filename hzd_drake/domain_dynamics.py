@@ -38,18 +38,22 @@ def _selection(model: Model, contacts) -> np.ndarray:
     return np.array([2 * order.index(p) + (axis == "z") for p, axis in constraint_rows(model, contacts)], int)
 
 
-def constraint_jacobian(model: Model, q, contacts) -> np.ndarray:
-    """J_h,v(q) of eq. (1)."""
-    if not contacts:
-        return np.zeros((0, model.plant.num_velocities()))
-    return model.contact_jacobian(q, contacts)[_selection(model, contacts)]
+def locked_indices(model: Model, domain: Domain) -> list[int]:
+    """The coordinates of the domain's ground springs held at rest (``Domain.locked``)."""
+    return [model.index(name) for name in domain.locked]
 
 
-def constraint_jdot_v(model: Model, q, v, contacts) -> np.ndarray:
-    """J̇_h,v(q, q̇) q̇ of eq. (1)."""
-    if not contacts:
-        return np.zeros(0)
-    return model.contact_jdot_v(q, v, contacts)[_selection(model, contacts)]
+def constraint_jacobian(model: Model, q, contacts, locks=()) -> np.ndarray:
+    """J_h,v(q) of eq. (1): the contact rows, then one unit row per locked coordinate."""
+    n = model.plant.num_velocities()
+    rows = model.contact_jacobian(q, contacts)[_selection(model, contacts)] if contacts else np.zeros((0, n))
+    return np.vstack([rows, np.eye(n)[list(locks)]])
+
+
+def constraint_jdot_v(model: Model, q, v, contacts, locks=()) -> np.ndarray:
+    """J̇_h,v(q, q̇) q̇ of eq. (1) (zero on the locked rows)."""
+    rows = model.contact_jdot_v(q, v, contacts)[_selection(model, contacts)] if contacts else np.zeros(0)
+    return np.concatenate([rows, np.zeros(len(locks))])
 
 
 def input_matrix(model: Model, domain: Domain) -> np.ndarray:
@@ -100,15 +104,16 @@ class ConstrainedDynamics:
     """Solution of eq. (1) in one domain at one state."""
 
     vdot: np.ndarray
-    lam: np.ndarray  # λ_h,v, one entry per J_h row
+    lam: np.ndarray  # λ_h,v, one entry per J_h row (the locked springs' last)
     contact: ContactForces
 
 
 def solve_dynamics(model: Model, domain: Domain, q, v, u) -> ConstrainedDynamics:
     """Eq. (1) as the KKT system [[D, −J_hᵀ], [J_h, 0]] [q̈; λ] = [B_v u − H; −J̇_h q̇]."""
     D, H = model.mass_matrix(q), model.bias(q, v)
-    J = constraint_jacobian(model, q, domain.contacts)
-    Jdv = constraint_jdot_v(model, q, v, domain.contacts)
+    locks = locked_indices(model, domain)
+    J = constraint_jacobian(model, q, domain.contacts, locks)
+    Jdv = constraint_jdot_v(model, q, v, domain.contacts, locks)
     n, k = D.shape[0], J.shape[0]
     kkt = np.block([[D, -J.T], [J, np.zeros((k, k))]])
     rhs = np.concatenate([input_matrix(model, domain) @ np.asarray(u, float) - H, -Jdv])
@@ -135,10 +140,10 @@ class Impact:
     contact: ContactForces
 
 
-def impact(model: Model, contacts, q, v_minus) -> Impact:
-    """Plastic impact onto ``contacts``: D(q)(q̇⁺ − q̇⁻) = J_hᵀ Λ, J_h q̇⁺ = 0, solved as one
-    augmented KKT system [[D, −J_hᵀ], [J_h, 0]] [q̇⁺; Λ] = [D q̇⁻; 0]."""
-    D, J = model.mass_matrix(q), constraint_jacobian(model, q, contacts)
+def impact(model: Model, contacts, q, v_minus, locks=()) -> Impact:
+    """Plastic impact onto ``contacts`` (and the ``locks``): D(q)(q̇⁺ − q̇⁻) = J_hᵀ Λ, J_h q̇⁺ = 0,
+    solved as one augmented KKT system [[D, −J_hᵀ], [J_h, 0]] [q̇⁺; Λ] = [D q̇⁻; 0]."""
+    D, J = model.mass_matrix(q), constraint_jacobian(model, q, contacts, locks)
     n, k = D.shape[0], J.shape[0]
     kkt = np.block([[D, -J.T], [J, np.zeros((k, k))]])
     sol = np.linalg.solve(kkt, np.concatenate([D @ v_minus, np.zeros(k)]))
@@ -157,7 +162,7 @@ def impact_by_projection(model: Model, contacts, q, v_minus) -> Impact:
 def reset(model: Model, edge: Edge, target: Domain, q, v) -> tuple[np.ndarray, np.ndarray]:
     """Δ_e: (q, q̇) ↦ (q, q̇⁺); ``impact`` onto the target's contact set, else identity."""
     if edge.reset == "impact":
-        return np.array(q, float), impact(model, target.contacts, q, v).v_plus
+        return np.array(q, float), impact(model, target.contacts, q, v, locked_indices(model, target)).v_plus
     return np.array(q, float), np.array(v, float)
 
 
@@ -177,12 +182,12 @@ def place_on_ground(model: Model, contacts, q, iterations: int = 20, tol: float 
     return q
 
 
-def constrained_velocity(model: Model, contacts, q, v) -> np.ndarray:
+def constrained_velocity(model: Model, contacts, q, v, locks=()) -> np.ndarray:
     """The velocity nearest to ``v`` in kinetic-energy metric with J_h q̇ = 0 (the impact map)."""
-    return impact(model, contacts, q, v).v_plus
+    return impact(model, contacts, q, v, locks).v_plus
 
 
 def consistent_state(model: Model, domain: Domain, q, v) -> tuple[np.ndarray, np.ndarray]:
     """A state of the domain near (q, v): its contacts on the ground, J_h q̇ = 0."""
     q = place_on_ground(model, domain.contacts, q)
-    return q, constrained_velocity(model, domain.contacts, q, v)
+    return q, constrained_velocity(model, domain.contacts, q, v, locked_indices(model, domain))

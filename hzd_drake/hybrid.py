@@ -12,7 +12,7 @@ A user declares another walk (say a two-domain flat-foot gait) by building ``Dom
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from hzd_drake.model import CONTACT_POINTS, HUMAN_ACTUATORS, PROSTHESIS_ACTUATORS
 from hzd_drake.outputs import output_names
@@ -43,6 +43,7 @@ class Domain:
     actuated: tuple[str, ...] = ACTUATORS
     outputs: tuple[str, ...] = ()
     phase_variable: str = ""
+    locked: tuple[str, ...] = ()  # ground-spring coordinates held at rest (``six_domain_walk``)
 
 
 @dataclass(frozen=True)
@@ -173,9 +174,17 @@ def _outputs(domain: str) -> tuple[str, ...]:
     return velocity + position
 
 
-def six_domain_walk() -> HybridSystem:
+SOLE_SPRINGS = {"r": "q_rs", "l": "q_ls"}  # contact points r*, l* and their sole's ground spring
+
+
+def six_domain_walk(lock_swing_springs: bool = False) -> HybridSystem:
     """The paper's six-domain cycle rhs → rts → rhl → lhs → lts → lhl → rhs (§II, Fig. 2),
-    with the contact sets of DESIGN §4; phase variables δ_v of §III (time-based in lts, lhl)."""
+    with the contact sets of DESIGN §4; phase variables δ_v of §III (time-based in lts, lhl).
+
+    ``lock_swing_springs``: a sole with no contact has its ground spring held at rest (one more
+    constraint row; its impact stops it), as the gait NLP holds it (``collocation`` docstring).
+    The certificate's option: with it the 16-interval gaits of ``examples/gaits`` are fixed points
+    to 3·10⁻⁵ and 6·10⁻⁵; with the free springs to 7·10⁻⁴ and 4·10⁻⁴ (docs/findings.md §3)."""
     socket, linear, time = "socket_pitch", "socket_linearized_hip_position", "time"
     domains = (
         Domain("rhs", ("rh", "lt"), outputs=_outputs("rhs"), phase_variable=socket),
@@ -193,6 +202,10 @@ def six_domain_walk() -> HybridSystem:
         Edge("lts", "lhl", Guard("normal_force", "lh"), "identity"),
         Edge("lhl", "rhs", Guard("height", "rh"), "impact"),
     )
+    if lock_swing_springs:
+        domains = tuple(replace(d, locked=tuple(spring for side, spring in SOLE_SPRINGS.items()
+                                                if not any(c.startswith(side) for c in d.contacts)))
+                        for d in domains)
     return HybridSystem(domains, edges)
 
 

@@ -132,8 +132,7 @@ class HybridModel(LeafSystem):
         for _ in range(len(self.system.domains)):
             target = self.system.domain(edge.target)
             q, v = dd.reset(self.model, edge, target, q, v)
-            q = dd.place_on_ground(self.model, target.contacts, q)
-            v = dd.constrained_velocity(self.model, target.contacts, q, v)
+            q, v = dd.consistent_state(self.model, target, q, v)
             edge = self.system.outgoing(target.name)
             value = self._guard_at(edge, q, v, u, 0.0)
             if value > 0.0:

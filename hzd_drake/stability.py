@@ -314,7 +314,7 @@ class StabilityReport:
 
 def certify(subject, gait, *, epsilon: float | None = None, accuracy: float = 1e-8, witness_accuracy: float = 1e-10,
             fd_step: float = 1e-4, newton_steps: int = 2, check_fd_step: bool = False,
-            initial_state=None, workers: int = 1) -> StabilityReport:
+            initial_state=None, workers: int = 1, lock_swing_springs: bool = False) -> StabilityReport:
     """Fixed-point error and Poincaré eigenvalues of ``gait`` for ``subject`` (module docstring).
 
     ``epsilon`` of the output-zeroing gains defaults to the gait's own ``output_epsilon``, the ε
@@ -328,7 +328,10 @@ def certify(subject, gait, *, epsilon: float | None = None, accuracy: float = 1e
 
     ``workers`` > 1 spreads the Jacobian's 2·15 cycles over that many processes, each with its
     own closed loop built from the same arguments (the same numbers as ``workers=1``): they are
-    independent, and the Jacobian is ~90 % of the cost (30 of the ~34 cycles)."""
+    independent, and the Jacobian is ~90 % of the cost (30 of the ~34 cycles).
+
+    ``lock_swing_springs`` certifies on the hybrid model whose unloaded soles' springs are held at
+    rest, as the gait NLP holds them (``hybrid.six_domain_walk``); by default they are free."""
     if workers < 1:
         raise ValueError(f"workers must be ≥ 1, got {workers}")
     from hzd_drake.closed_loop import gait_state  # heavy (station, sensors): only when certifying
@@ -338,13 +341,15 @@ def certify(subject, gait, *, epsilon: float | None = None, accuracy: float = 1e
     if epsilon is None:
         epsilon = getattr(getattr(gait, "options", None), "output_epsilon", OutputZeroingGains.epsilon)
     gains = OutputZeroingGains(epsilon)
-    loop = ClosedLoop(model, gait, gains=gains, accuracy=accuracy, witness_accuracy=witness_accuracy)
+    system = six_domain_walk(lock_swing_springs)
+    loop = ClosedLoop(model, gait, system=system, gains=gains, accuracy=accuracy, witness_accuracy=witness_accuracy)
     max_time = 2.0 * sum(float(d) for d in gait.duration.values())
     P = ReturnMap(loop, max_time=max_time)
     z_gait = P.to_section(*(gait_state(model, gait) if initial_state is None else initial_state))
     z0 = P.project(z_gait)
     settings = {"epsilon": epsilon, "accuracy": accuracy, "witness_accuracy": witness_accuracy, "fd_step": fd_step,
-                "newton_steps": newton_steps, "workers": workers, "section": f"just after the entry into {SECTION}",
+                "newton_steps": newton_steps, "workers": workers, "lock_swing_springs": lock_swing_springs,
+                "section": f"just after the entry into {SECTION}",
                 "coordinates": "z = (q without q_x, v); Jacobian in a 15-dim tangent basis of the rhs states"}
     nominal = P.cycle(z0)
     report = StabilityReport(None, None, np.zeros(0), None, _by_actuator(nominal.peak_torque), nominal.domains,
@@ -355,13 +360,14 @@ def certify(subject, gait, *, epsilon: float | None = None, accuracy: float = 1e
         report.checks["fixed_point_residual"] = {name: float(x) for name, x in zip(P.section_names(), Pz0 - z0)}
         report.cycle_time_s = nominal.time
         report.checks["stride_length_m"] = float(nominal.q[P.forward])
-        tight = ClosedLoop(model, gait, gains=gains, accuracy=accuracy / 10, witness_accuracy=witness_accuracy)
+        tight = ClosedLoop(model, gait, system=system, gains=gains, accuracy=accuracy / 10,
+                           witness_accuracy=witness_accuracy)
         report.checks["integration_error_estimate"] = float(np.linalg.norm(
             ReturnMap(tight, max_time=max_time)(z0) - Pz0))
         U = tangent_basis(P.project, z0)
         pool = (nullcontext(None) if workers == 1 else ProcessPoolExecutor(
             workers, multiprocessing.get_context("spawn"), _start_worker,
-            (subject, gait, gains, accuracy, witness_accuracy, max_time)))
+            (subject, gait, system, gains, accuracy, witness_accuracy, max_time)))
         with pool as executor:
             mapped, evaluate = (P.projected, map) if executor is None else (_projected_return, executor.map)
             A = U.T @ central_jacobian(mapped, z0, U, fd_step, evaluate)
@@ -382,8 +388,9 @@ _WORKER = {}
 """In a worker process of ``certify``'s pool: its return map, built by ``_start_worker``."""
 
 
-def _start_worker(subject, gait, gains, accuracy, witness_accuracy, max_time) -> None:
-    loop = ClosedLoop(Model(subject), gait, gains=gains, accuracy=accuracy, witness_accuracy=witness_accuracy)
+def _start_worker(subject, gait, system, gains, accuracy, witness_accuracy, max_time) -> None:
+    loop = ClosedLoop(Model(subject), gait, system=system, gains=gains, accuracy=accuracy,
+                      witness_accuracy=witness_accuracy)
     _WORKER["map"] = ReturnMap(loop, max_time=max_time)
 
 

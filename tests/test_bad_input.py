@@ -352,10 +352,10 @@ def test_stability_passes_its_settings_to_certify(capsys):
     with mock.patch("hzd_drake.stability.certify", side_effect=RuntimeError("stop")) as certify, \
             pytest.raises(RuntimeError, match="stop"):
         main(["stability", "--epsilon", "0.04", "--fd-step", "2e-4", "--newton-steps", "0", "--fd-check",
-              "--workers", "3"])
+              "--workers", "3", "--lock-swing-springs"])
     settings = certify.call_args.kwargs
     assert (settings["epsilon"], settings["fd_step"], settings["newton_steps"], settings["check_fd_step"],
-            settings["workers"]) == (0.04, 2e-4, 0, True, 3)
+            settings["workers"], settings["lock_swing_springs"]) == (0.04, 2e-4, 0, True, 3, True)
     assert settings["accuracy"] == 1e-8
 
 

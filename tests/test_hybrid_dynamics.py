@@ -252,3 +252,40 @@ class ClockStrikeTest(unittest.TestCase):
 
 if __name__ == "__main__":
     unittest.main()
+
+
+class LockedSwingSpringTest(unittest.TestCase):
+    """``six_domain_walk(lock_swing_springs=True)``: the gait NLP's swing-sole locks on the exact
+    model (the stability certificate's option)."""
+
+    def test_the_locks_are_the_gait_programs(self):
+        from hzd_drake.collocation import GaitOptions, GaitProgram
+        from hzd_drake.human_data import subject_data
+
+        program = GaitProgram(SUBJECT, subject_data(1), GaitOptions(intervals=1))
+        locked = six_domain_walk(lock_swing_springs=True)
+        for dv in program.domains:
+            self.assertEqual(dd.locked_indices(MODEL, locked.domain(dv.name)), dv.locks, dv.name)
+            self.assertEqual(WALK.domain(dv.name).locked, ())
+
+    def test_a_locked_spring_neither_accelerates_nor_keeps_its_rate_through_an_impact(self):
+        locked = six_domain_walk(lock_swing_springs=True)
+        rts = locked.domain("rts")  # left sole swinging
+        spring = MODEL.index("q_ls")
+        q, v = dd.consistent_state(MODEL, rts, heel_strike_pose(MODEL), RNG.normal(size=MODEL.num_positions))
+        dyn = dd.solve_dynamics(MODEL, rts, q, v, RNG.normal(size=6))
+        self.assertAlmostEqual(v[spring], 0.0, places=12)
+        self.assertAlmostEqual(dyn.vdot[spring], 0.0, places=10)
+        free = dd.solve_dynamics(MODEL, WALK.domain("rts"), q, v, np.zeros(6))
+        self.assertGreater(abs(free.vdot[spring]), 1e-3)  # gravity sags a free sole
+        # The impact that releases the left toe (rhs → rts) also stops its spring, and it is a
+        # plastic impact: D (q̇⁺ − q̇⁻) = J_hᵀ Λ with the lock's row, and no energy gained.
+        q = heel_strike_pose(MODEL)
+        v_minus = dd.constrained_velocity(MODEL, ("lt",), q, RNG.normal(size=MODEL.num_positions))
+        q_plus, v_plus = dd.reset(MODEL, locked.outgoing("rhs"), rts, q, v_minus)
+        self.assertAlmostEqual(v_plus[spring], 0.0, places=12)
+        J = dd.constraint_jacobian(MODEL, q, rts.contacts, [spring])
+        impulses = dd.impact(MODEL, rts.contacts, q, v_minus, [spring]).impulses
+        D = MODEL.mass_matrix(q)
+        np.testing.assert_allclose(D @ (v_plus - v_minus), J.T @ impulses, atol=1e-9)
+        self.assertLessEqual(v_plus @ D @ v_plus, v_minus @ D @ v_minus)

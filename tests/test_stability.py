@@ -160,7 +160,7 @@ class ClosedLoopRuns(Fixture):
         z0 = P.project(P.to_section(*self.start))
         with self.assertRaises(CycleError) as here:
             P(P.project(z0))
-        arguments = (SUBJECT, self.gait, gains, 1e-7, 1e-10, max_time)
+        arguments = (SUBJECT, self.gait, WALK, gains, 1e-7, 1e-10, max_time)
         with ProcessPoolExecutor(1, multiprocessing.get_context("spawn"), stability._start_worker, arguments) as pool:
             with self.assertRaises(CycleError) as there:
                 list(pool.map(stability._projected_return, [z0]))
@@ -270,3 +270,25 @@ class JacobianAndEigenvalues(unittest.TestCase):
 
 if __name__ == "__main__":
     unittest.main()
+
+
+class LockedSwingSpringCertificateTest(unittest.TestCase):
+    """The 16-interval gait of ``examples/gaits`` is a fixed point to the issue's 10⁻⁴ only on the
+    hybrid model that holds an unloaded sole's spring at rest as its NLP does; with the free
+    springs the mismatch is 7·10⁻⁴ (docs/findings.md §3)."""
+
+    def test_the_fine_mesh_gait_is_a_fixed_point_on_the_locked_model(self):
+        from pathlib import Path
+
+        from hzd_drake.gait import Gait
+
+        gait = Gait.load(Path(__file__).parents[1] / "examples" / "gaits" / "subject1_16_intervals.json", SUBJECT)
+        model = Model(SUBJECT)
+        errors = {}
+        for lock in (False, True):
+            loop = ClosedLoop(model, gait, system=six_domain_walk(lock), gains=OutputZeroingGains(gait.options.output_epsilon))
+            P = ReturnMap(loop, max_time=2 * gait.period)
+            z = P.project(P.to_section(*gait_state(model, gait)))
+            errors[lock] = float(np.linalg.norm(P(z) - z))
+        self.assertLess(errors[True], 1e-4)
+        self.assertGreater(errors[False], 3e-4)

@@ -215,18 +215,18 @@ class _BezierReference:
         return TaskState(np.array(y), np.array(ydot), np.array(J), np.array(drift))
 
 
-def affine_dynamics(model: Model, contacts, q, v, B_free, u_fixed):
+def affine_dynamics(model: Model, contacts, q, v, B_free, u_fixed, locks=()):
     """Eq. (1) with the inputs split into free ones u_f (columns ``B_free``) and a fixed part
     ``u_fixed`` (generalized forces): (q̈, λ) = (X_q, X_λ) u_f + (x_q, x_λ), from one KKT solve
     [[D, −J_hᵀ], [J_h, 0]] [q̈; λ] = [B_f u_f + u_fixed − H; −J̇_h q̇] with several right-hand sides."""
     D, H = model.mass_matrix(q), model.bias(q, v)
-    J = constraint_jacobian(model, q, contacts)
+    J = constraint_jacobian(model, q, contacts, locks)
     n, k = D.shape[0], J.shape[0]
     kkt = np.block([[D, -J.T], [J, np.zeros((k, k))]])
     rhs = np.zeros((n + k, B_free.shape[1] + 1))
     rhs[:n, :-1] = B_free
     rhs[:n, -1] = u_fixed - H
-    rhs[n:, -1] = -constraint_jdot_v(model, q, v, contacts)
+    rhs[n:, -1] = -constraint_jdot_v(model, q, v, contacts, locks)
     X = np.linalg.solve(kkt, rhs)
     return X[:n, :-1], X[:n, -1], X[n:, :-1], X[n:, -1]
 

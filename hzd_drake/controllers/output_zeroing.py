@@ -33,7 +33,7 @@ from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 
 from hzd_drake.controllers.gait import controller_outputs
 from hzd_drake.controllers.human import affine_dynamics
-from hzd_drake.domain_dynamics import input_matrix
+from hzd_drake.domain_dynamics import input_matrix, locked_indices
 from hzd_drake.hybrid import ACTUATORS, HybridSystem, six_domain_walk
 from hzd_drake.model import Model
 from hzd_drake.outputs import OutputZeroingGains
@@ -66,8 +66,9 @@ class OutputZeroingControl:
         s = self.outputs[domain].evaluate(q, v, t_in_domain)
         g = self.gains
         nu = -np.concatenate([g.k * s.y1, g.k_p * s.y2 + g.k_d * s.y2_dot])
-        contacts = self.system.domain(domain).contacts
-        X, x, _, _ = affine_dynamics(self.model, contacts, q, v, self.inputs[domain], np.zeros(q.size))
+        d = self.system.domain(domain)
+        X, x, _, _ = affine_dynamics(self.model, d.contacts, q, v, self.inputs[domain], np.zeros(q.size),
+                                     locked_indices(self.model, d))
         J = s.J
         u = np.linalg.solve(J @ X, nu - s.Jdot_v - J @ x)
         return OutputZeroingCommand(u, s.y, nu)
