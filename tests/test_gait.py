@@ -334,10 +334,6 @@ class ShippedGaitTest(unittest.TestCase):
                 load_shipped_gait(1)
 
 
-if __name__ == "__main__":
-    unittest.main()
-
-
 class FineMeshExampleGaitsTest(unittest.TestCase):
     """``examples/gaits``: both subjects on 16 intervals (docs/findings.md §3, session 15), kept
     for the fixed-point work. They must still be gaits of today's model."""
@@ -349,3 +345,7 @@ class FineMeshExampleGaitsTest(unittest.TestCase):
                 gait = Gait.load(folder / f"subject{number}_16_intervals.json", reference_subject(number))
                 self.assertEqual(gait.options.intervals, 16)
                 self.assertLess(gait.reevaluate(gait.program()), 1e-6)
+
+
+if __name__ == "__main__":
+    unittest.main()

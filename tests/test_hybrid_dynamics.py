@@ -250,10 +250,6 @@ class ClockStrikeTest(unittest.TestCase):
             HybridModel(MODEL, WALK, {"rts": 0.1})
 
 
-if __name__ == "__main__":
-    unittest.main()
-
-
 class LockedSwingSpringTest(unittest.TestCase):
     """``six_domain_walk(lock_swing_springs=True)``: the gait NLP's swing-sole locks on the exact
     model (the stability certificate's option)."""
@@ -282,10 +278,14 @@ class LockedSwingSpringTest(unittest.TestCase):
         # plastic impact: D (q̇⁺ − q̇⁻) = J_hᵀ Λ with the lock's row, and no energy gained.
         q = heel_strike_pose(MODEL)
         v_minus = dd.constrained_velocity(MODEL, ("lt",), q, RNG.normal(size=MODEL.num_positions))
-        q_plus, v_plus = dd.reset(MODEL, locked.outgoing("rhs"), rts, q, v_minus)
+        _, v_plus = dd.reset(MODEL, locked.outgoing("rhs"), rts, q, v_minus)
         self.assertAlmostEqual(v_plus[spring], 0.0, places=12)
         J = dd.constraint_jacobian(MODEL, q, rts.contacts, [spring])
         impulses = dd.impact(MODEL, rts.contacts, q, v_minus, [spring]).impulses
         D = MODEL.mass_matrix(q)
         np.testing.assert_allclose(D @ (v_plus - v_minus), J.T @ impulses, atol=1e-9)
         self.assertLessEqual(v_plus @ D @ v_plus, v_minus @ D @ v_minus)
+
+
+if __name__ == "__main__":
+    unittest.main()

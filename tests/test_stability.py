@@ -268,10 +268,6 @@ class JacobianAndEigenvalues(unittest.TestCase):
         self.assertFalse(failed.to_json()["stable"])
 
 
-if __name__ == "__main__":
-    unittest.main()
-
-
 class LockedSwingSpringCertificateTest(unittest.TestCase):
     """The 16-interval gait of ``examples/gaits`` is a fixed point to the issue's 10⁻⁴ only on the
     hybrid model that holds an unloaded sole's spring at rest as its NLP does; with the free
@@ -286,9 +282,14 @@ class LockedSwingSpringCertificateTest(unittest.TestCase):
         model = Model(SUBJECT)
         errors = {}
         for lock in (False, True):
-            loop = ClosedLoop(model, gait, system=six_domain_walk(lock), gains=OutputZeroingGains(gait.options.output_epsilon))
+            loop = ClosedLoop(model, gait, system=six_domain_walk(lock),
+                              gains=OutputZeroingGains(gait.options.output_epsilon))
             P = ReturnMap(loop, max_time=2 * gait.period)
             z = P.project(P.to_section(*gait_state(model, gait)))
             errors[lock] = float(np.linalg.norm(P(z) - z))
         self.assertLess(errors[True], 1e-4)
         self.assertGreater(errors[False], 3e-4)
+
+
+if __name__ == "__main__":
+    unittest.main()
