@@ -76,7 +76,12 @@ def make_solver(name: str):
             options.SetOption(solver.id(), key, value)
         return solver, options
     if name == "clarabel":
-        return ClarabelSolver(), options
+        # Clarabel's Ruiz equilibration does not converge on these Hessians (condition numbers to
+        # 10¹⁰ from the small Tikhonov weights σW): on a perturbed state of subject 1's lhs it ran
+        # into its 200-iteration limit (at 2000 too), and without it solved in 6 iterations.
+        solver = ClarabelSolver()
+        options.SetOption(solver.id(), "equilibrate_enable", False)
+        return solver, options
     raise ValueError(f"unknown QP solver {name!r}; use 'osqp' or 'clarabel'")
 
 
