@@ -402,7 +402,7 @@ def cmd_bench(args) -> None:
     from hzd_drake.collocation import GaitOptions
     from hzd_drake.controllers.bench import tick_benchmark
     from hzd_drake.gait import load_shipped_gait
-    from hzd_drake.optimize import SHIPPED_INTERVALS, optimize
+    from hzd_drake.optimize import DEFAULT_INTERVALS, optimize
     from hzd_drake.subject import REFERENCE_SUBJECTS
 
     result = {"trajopt": {}, "controller_tick_ms": {}, "realtime_factor": {}}
@@ -430,7 +430,7 @@ def cmd_bench(args) -> None:
         for number, subject in REFERENCE_SUBJECTS.items():
             for solver in ("ipopt", "snopt"):
                 print(f"trajopt: subject {number}, {solver} ...", flush=True)
-                gait, stages = optimize(subject, hd.subject_data(number), GaitOptions(intervals=SHIPPED_INTERVALS),
+                gait, stages = optimize(subject, hd.subject_data(number), GaitOptions(intervals=DEFAULT_INTERVALS),
                                         solver, progress=lambda line: None)
                 run = result["trajopt"].setdefault(subject.name, {})[solver] = {
                     "solve_time_s": gait.solve_time_s, "success": stages[-1].report.success,
@@ -453,7 +453,7 @@ def cmd_stability(args) -> None:
     subject = subject_from_args(args)
     report = certify(subject, _gait_for(args, subject), epsilon=args.epsilon, accuracy=args.accuracy,
                      fd_step=args.fd_step, newton_steps=args.newton_steps, check_fd_step=args.fd_check,
-                     workers=args.workers, lock_swing_springs=args.lock_swing_springs)
+                     workers=args.workers, lock_swing_springs=not args.free_swing_springs)
     result = report.to_json()
     lines = [f"fixed-point error at the gait's state {report.fixed_point_error}, after refinement "
              f"{report.refined_fixed_point_error}",
@@ -487,8 +487,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--human-data", help="gait CSV (default: the subject's shipped data set)")
     p.add_argument("--solver", choices=("ipopt", "snopt"), default="ipopt")
     p.add_argument("--out", help="gait file to write (default: SUBJECT_gait.json)")
-    p.add_argument("--intervals", type=_positive_int, default=8,  # optimize.SHIPPED_INTERVALS
-                   help="Hermite-Simpson intervals per domain (default 8, the shipped gaits' mesh; "
+    p.add_argument("--intervals", type=_positive_int, default=8,  # optimize.DEFAULT_INTERVALS
+                   help="Hermite-Simpson intervals per domain (default 8; the shipped gaits have 16; "
                         "solved through 2, 4, ... from the seed)")
     p.add_argument("--warm-start", help="start from this gait file (e.g. a coarser mesh's solution)")
     p.add_argument("--period-bounds", nargs=2, type=_positive_float, metavar=("LOW", "HIGH"),
@@ -511,8 +511,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fd-check", action="store_true", help="also a 10x larger step (doubles the cost)")
     p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
                    help="processes for the Jacobian's cycles (default: one per CPU)")
-    p.add_argument("--lock-swing-springs", action="store_true",
-                   help="hold an unloaded sole's ground spring at rest, as the gait NLP does (default: free)")
+    p.add_argument("--free-swing-springs", action="store_true",
+                   help="leave an unloaded sole's ground spring free (default: held at rest, as the gait NLP holds it)")
     p = command("simulate", cmd_simulate, "closed-loop walking of one subject and controller")
     p.add_argument("--controller", choices=("sensor", "no-sensor", "pd"), default="sensor")
     p.add_argument("--steps", type=_positive_int, default=8, help="step cycles to walk")

@@ -8,8 +8,9 @@ Collocation: Hermite–Simpson, separated form (2K+1 nodes per domain, K interva
 dynamics imposed implicitly at every node (D q̈ + H = B u + J_hᵀλ with q̈ and λ as variables,
 no D⁻¹). Why: it is 4th-order accurate in the states, so a mesh of 8 intervals per domain gives a
 gait whose single-support domains the exact hybrid model reproduces (|Δq̇| ≤ 0.13 at the next
-guard; docs/findings.md) — which matters because the gait is then *verified* by re-simulation —
-and Simpson's rule is its own consistent quadrature for the cost.
+guard; docs/findings.md), and 16 intervals one that is a fixed point of the exact model's return
+map to < 10⁻⁴ (the shipped gaits) — which matters because the gait is then *verified* by
+re-simulation — and Simpson's rule is its own consistent quadrature for the cost.
 
 Constraints, and why this set is square per node (so the NLP has no redundant rows):
 dynamics (11) and Hermite–Simpson defects (22) at every node; the holonomic constraint of the
@@ -24,8 +25,10 @@ Swing soles. A sole off the ground is a 0.25 kg body on a 60 000 N/m, 600 N·s/m
 overdamped mode of 0.4 ms that a collocation mesh of tens of milliseconds cannot resolve (it
 rings from node to node). An unloaded shoe spring is at rest, so here the spring of a sole with
 no contact is locked (q̇_s = 0 by a constraint force, one more λ row; q_s = 0 where the sole
-leaves the ground, which asks that it leaves unloaded). The exact hybrid model and the contact
-simulation keep the free spring; the difference is a relaxation of a few milliseconds.
+leaves the ground, which asks that it leaves unloaded). The contact simulation keeps the free
+spring; the difference is a relaxation of a few milliseconds. The certificate's exact hybrid
+model locks it as here (``hybrid.six_domain_walk(lock_swing_springs=True)``, its default), so
+that it certifies this program's orbit; freed, the spring's sag moves the strike guards.
 
 Variables are scaled (u = 100 N·m · û, λ = 1000 N · λ̂, Λ = 10 N·s · Λ̂) so that IPOPT sees
 numbers of order one.
@@ -515,7 +518,7 @@ class GaitProgram:
     def _add_torque_jumps(self, dv: DomainVariables, nxt: DomainVariables) -> None:
         """|u(first node of v⁺) − u(last node of v)| ≤ ``max_torque_jump_nm`` for every actuator.
         Why: a prosthesis switches its law at its own estimate of the domain switch, and where the
-        gait's torque jumps there (the shipped gaits: up to 158 N·m at the prosthesis knee) a
+        gait's torque jumps there (the 8-interval gaits of ``examples/gaits``: up to 158 N·m at the prosthesis knee) a
         timing error is a torque error of that size for as long as it lasts (docs/findings.md §6).
         The paper has no such constraint; None (the default, the shipped gaits) leaves it out."""
         bound = self.options.max_torque_jump_nm

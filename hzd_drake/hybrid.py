@@ -183,8 +183,9 @@ def six_domain_walk(lock_swing_springs: bool = False) -> HybridSystem:
 
     ``lock_swing_springs``: a sole with no contact has its ground spring held at rest (one more
     constraint row; its impact stops it), as the gait NLP holds it (``collocation`` docstring).
-    The certificate's option: with it the 16-interval gaits of ``examples/gaits`` are fixed points
-    to 2.9·10⁻⁵ and 6.5·10⁻⁵; with the free springs to 7.3·10⁻⁴ and 3.9·10⁻⁴ (docs/findings.md §3)."""
+    The certificate's default (``stability``): with it the shipped 16-interval gaits are fixed
+    points to 2.9·10⁻⁵ and 6.5·10⁻⁵; with the free springs to 7.3·10⁻⁴ and 3.9·10⁻⁴
+    (docs/findings.md §3)."""
     socket, linear, time = "socket_pitch", "socket_linearized_hip_position", "time"
     domains = (
         Domain("rhs", ("rh", "lt"), outputs=_outputs("rhs"), phase_variable=socket),

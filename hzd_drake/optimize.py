@@ -25,7 +25,10 @@ from hzd_drake.gait import Gait
 from hzd_drake.gait_optimization import SolveReport, guess_from_gait, solve, variable_scales
 
 COARSEST_INTERVALS = 2
-SHIPPED_INTERVALS = 8  # the mesh of the shipped gaits, and the command line's default
+DEFAULT_INTERVALS = 8
+"""The command line's mesh and the benchmark's cold solve: 8 intervals are what a cold solve reaches
+in minutes, and their gaits are stable (fixed-point error ~5·10⁻⁴). The shipped gaits are refined
+to 16, where the certificate's fixed-point error falls below 10⁻⁴ (docs/findings.md §3)."""
 COARSE_IPOPT_OPTIONS = {"limited_memory_max_history": 100}
 """IPOPT on the stages before the last: a longer L-BFGS memory. Measured from the seed
 (docs/findings.md §3): subject 1, 2 intervals 496 → 120 iterations, 4 intervals 479 → 107. On

@@ -8,6 +8,15 @@ entry into rhs, one full cycle of the six domains later. A gait is a periodic or
 start state x* is a fixed point, P(x*) = x*, and is exponentially stable if every eigenvalue of
 the Jacobian of P at x* lies inside the unit circle.
 
+Which hybrid model. By default the certificate's model is the gait NLP's own: a sole with no
+contact has its ground spring held at rest (``hybrid.six_domain_walk(lock_swing_springs=True)``,
+``collocation`` docstring), so an HZD orbit of the NLP is an orbit of this model up to the
+collocation error. The free-spring model (``lock_swing_springs=False``) adds each unloaded sole's
+spring as a fast mode (a 0.25 kg sole on 60 kN/m, 600 N·s/m: time constants 0.4 and 9.5 ms) whose
+sag moves the strike guards: on the 16-interval shipped gaits it leaves a fixed-point error of
+7.3·10⁻⁴ / 3.9·10⁻⁴ where the NLP's model gives 2.9·10⁻⁵ / 6.5·10⁻⁵ (docs/findings.md §3). Both
+models are certified stable; the free one is a check of robustness to that unmodelled mode.
+
 Coordinates. The dynamics do not depend on the forward position q_x, which advances by a stride
 per cycle, so P acts on z = (q without q_x, q̇) ∈ ℝ²¹ (q_x is put back as 0). States of rhs form
 a 15-dimensional manifold M of ℝ²¹: the contacts rh, lt on the ground (two height rows) and
@@ -314,7 +323,7 @@ class StabilityReport:
 
 def certify(subject, gait, *, epsilon: float | None = None, accuracy: float = 1e-8, witness_accuracy: float = 1e-10,
             fd_step: float = 1e-4, newton_steps: int = 2, check_fd_step: bool = False,
-            initial_state=None, workers: int = 1, lock_swing_springs: bool = False) -> StabilityReport:
+            initial_state=None, workers: int = 1, lock_swing_springs: bool = True) -> StabilityReport:
     """Fixed-point error and Poincaré eigenvalues of ``gait`` for ``subject`` (module docstring).
 
     ``epsilon`` of the output-zeroing gains defaults to the gait's own ``output_epsilon``, the ε
@@ -330,8 +339,9 @@ def certify(subject, gait, *, epsilon: float | None = None, accuracy: float = 1e
     own closed loop built from the same arguments (the same numbers as ``workers=1``): they are
     independent, and the Jacobian is ~90 % of the cost (30 of the ~34 cycles).
 
-    ``lock_swing_springs`` certifies on the hybrid model whose unloaded soles' springs are held at
-    rest, as the gait NLP holds them (``hybrid.six_domain_walk``); by default they are free."""
+    ``lock_swing_springs`` (the default) certifies on the hybrid model whose unloaded soles' springs
+    are held at rest, as the gait NLP holds them (``hybrid.six_domain_walk``); ``False`` leaves them
+    free (module docstring)."""
     if workers < 1:
         raise ValueError(f"workers must be ≥ 1, got {workers}")
     from hzd_drake.closed_loop import gait_state  # heavy (station, sensors): only when certifying

@@ -352,11 +352,18 @@ def test_stability_passes_its_settings_to_certify(capsys):
     with mock.patch("hzd_drake.stability.certify", side_effect=RuntimeError("stop")) as certify, \
             pytest.raises(RuntimeError, match="stop"):
         main(["stability", "--epsilon", "0.04", "--fd-step", "2e-4", "--newton-steps", "0", "--fd-check",
-              "--workers", "3", "--lock-swing-springs"])
+              "--workers", "3", "--free-swing-springs"])
     settings = certify.call_args.kwargs
     assert (settings["epsilon"], settings["fd_step"], settings["newton_steps"], settings["check_fd_step"],
-            settings["workers"], settings["lock_swing_springs"]) == (0.04, 2e-4, 0, True, 3, True)
+            settings["workers"], settings["lock_swing_springs"]) == (0.04, 2e-4, 0, True, 3, False)
     assert settings["accuracy"] == 1e-8
+
+
+def test_stability_certifies_on_the_nlp_s_locked_springs_by_default(capsys):
+    with mock.patch("hzd_drake.stability.certify", side_effect=RuntimeError("stop")) as certify, \
+            pytest.raises(RuntimeError, match="stop"):
+        main(["stability"])
+    assert certify.call_args.kwargs["lock_swing_springs"] is True
 
 
 def test_bench_reports_the_best_of_its_repeats(capsys):

@@ -334,16 +334,17 @@ class ShippedGaitTest(unittest.TestCase):
                 load_shipped_gait(1)
 
 
-class FineMeshExampleGaitsTest(unittest.TestCase):
-    """``examples/gaits``: both subjects on 16 intervals (docs/findings.md §3, session 15), kept
-    for the fixed-point work. They must still be gaits of today's model."""
+class CoarseMeshExampleGaitsTest(unittest.TestCase):
+    """``examples/gaits``: both subjects on 8 intervals, the gaits shipped until session 16 (every
+    closed-loop result before it walked them; docs/findings.md §3 compares the meshes). They must
+    still be gaits of today's model."""
 
     def test_they_load_for_today_s_model_and_satisfy_their_program(self):
         folder = Path(__file__).parents[1] / "examples" / "gaits"
         for number in (1, 2):
             with self.subTest(subject=number):
-                gait = Gait.load(folder / f"subject{number}_16_intervals.json", reference_subject(number))
-                self.assertEqual(gait.options.intervals, 16)
+                gait = Gait.load(folder / f"subject{number}_8_intervals.json", reference_subject(number))
+                self.assertEqual(gait.options.intervals, 8)
                 self.assertLess(gait.reevaluate(gait.program()), 1e-6)
 
 

@@ -269,17 +269,12 @@ class JacobianAndEigenvalues(unittest.TestCase):
 
 
 class LockedSwingSpringCertificateTest(unittest.TestCase):
-    """The 16-interval gait of ``examples/gaits`` is a fixed point to the issue's 10⁻⁴ only on the
-    hybrid model that holds an unloaded sole's spring at rest as its NLP does; with the free
-    springs the mismatch is 7·10⁻⁴ (docs/findings.md §3)."""
+    """Subject 1's shipped (16-interval) gait is a fixed point to the issue's 10⁻⁴ only on the
+    hybrid model that holds an unloaded sole's spring at rest as its NLP does, the certificate's
+    default; with the free springs the mismatch is 7·10⁻⁴ (docs/findings.md §3)."""
 
-    def test_the_fine_mesh_gait_is_a_fixed_point_on_the_locked_model(self):
-        from pathlib import Path
-
-        from hzd_drake.gait import Gait
-
-        gait = Gait.load(Path(__file__).parents[1] / "examples" / "gaits" / "subject1_16_intervals.json", SUBJECT)
-        model = Model(SUBJECT)
+    def test_the_shipped_gait_is_a_fixed_point_on_the_locked_model(self):
+        gait, model = load_shipped_gait(1), Model(SUBJECT)
         errors = {}
         for lock in (False, True):
             loop = ClosedLoop(model, gait, system=six_domain_walk(lock),
