@@ -245,11 +245,13 @@ def cmd_optimize(args) -> None:
     data = hd.load_human_data(args.human_data) if args.human_data else hd.subject_data(_data_set_number(subject))
     # Mesh refinement or a changed model: the warm start is a guess, so an older model's gait will do.
     warm = Gait.load(args.warm_start, subject, same_model=False) if args.warm_start else None
+    if args.orbit_start and warm is None:
+        raise CliError("--orbit-start needs --warm-start: the warm start's closed loop is the start")
     low, high = args.period_bounds or GaitOptions.period_bounds
     if not low < high:
         raise CliError(f"--period-bounds must be increasing, got {low:g} {high:g}")
     options = GaitOptions(intervals=args.intervals, period_bounds=(low, high), max_torque_jump_nm=args.max_torque_jump)
-    gait, stages = optimize(subject, data, options, args.solver, warm_start=warm,
+    gait, stages = optimize(subject, data, options, args.solver, warm_start=warm, orbit_start=args.orbit_start,
                             human_data_path=args.human_data, progress=lambda line: print(line, flush=True),
                             tolerance=args.tolerance, verbose=not args.quiet, solver_options=dict(args.solver_option),
                             **({} if args.max_iterations is None else {"max_iterations": args.max_iterations}))
@@ -491,6 +493,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Hermite-Simpson intervals per domain (default 8; the shipped gaits have 16; "
                         "solved through 2, 4, ... from the seed)")
     p.add_argument("--warm-start", help="start from this gait file (e.g. a coarser mesh's solution)")
+    p.add_argument("--orbit-start", action="store_true",
+                   help="with --warm-start: start from its exact closed loop's cycle, not its resample "
+                        "(how the shipped gaits were refined to 16 intervals)")
     p.add_argument("--period-bounds", nargs=2, type=_positive_float, metavar=("LOW", "HIGH"),
                    help="stride period × the scaled stride time (default 0.5 2: free; 0.9 1.1 paces it)")
     p.add_argument("--max-torque-jump", type=_positive_float, metavar="NM",

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.solvers import IpoptSolver, SnoptSolver, SolverOptions
 
-from hzd_drake.collocation import F_SCALE, U_SCALE, GaitProgram
+from hzd_drake.collocation import F_SCALE, IMPULSE_SCALE, U_SCALE, GaitProgram
 from hzd_drake.domain_dynamics import constraint_jacobian
 from hzd_drake.human_data import DOMAIN_PERCENT, JOINTS
 from hzd_drake.phase import delta_row
@@ -288,6 +288,71 @@ def guess_from_gait(program: GaitProgram, gait) -> np.ndarray:
         if d.lam.size:
             put(dv.lam, quadratic(d.lam) / F_SCALE)
     gait.put_parameters(program, put)
+    return x
+
+
+def guess_from_orbit(program: GaitProgram, gait, *, max_step: float = 1e-3) -> np.ndarray:
+    """A decision vector for ``program`` from the exact closed loop's own cycle of ``gait``: the
+    exact hybrid model with its free swing-sole springs under the output-zeroing controller, run
+    one domain at a time from the gait's rhs state with steps of at most ``max_step``. Per domain,
+    the duration the loop took; q at the nodes by cubic Hermite (with q̇) through the steps, q̇ by
+    a cubic spline; u the controller's at the node; q̈ and λ from eq. (1) with the NLP's rows (its
+    locked swing springs); the impulses of the loop's impacts onto those rows; α, δ and v^d_hip the
+    gait's (``guess_from_gait``).
+
+    Why, measured from subject 1's 8-interval gait onto 16 intervals (docs/findings.md §3): from
+    this start IPOPT (``optimize.ORBIT_IPOPT_OPTIONS``) converged in 406 iterations to the shipped
+    gait; from the resample (``guess_from_gait``) it wandered, with IPOPT's defaults (cost 35 → 80)
+    and with those options (primal infeasibility 10⁻³–10⁻¹ past 1200 iterations). The resample
+    carries the coarse mesh's error into every node's dynamics (up to 5.4 N·m); here eq. (1)
+    holds exactly, and what is left are the output rows after the impacts, where the free spring
+    has sagged (up to 7.3). The same cycle on the locked model (every row within 0.08) wandered
+    too (10⁻³ past 1100 iterations): nearer feasibility did not make the better start, and we do
+    not know why."""
+    from scipy.interpolate import CubicHermiteSpline, CubicSpline
+
+    from hzd_drake import domain_dynamics as dd
+    from hzd_drake.closed_loop import gait_state
+    from hzd_drake.controllers.output_zeroing import OutputZeroingControl, OutputZeroingGains
+    from hzd_drake.hybrid import six_domain_walk
+    from hzd_drake.stability import ClosedLoop, CycleError
+
+    model, system, walk = program.model, six_domain_walk(lock_swing_springs=True), six_domain_walk()
+    gains = OutputZeroingGains(gait.options.output_epsilon)
+    loop = ClosedLoop(model, gait, system=walk, gains=gains, max_step=max_step)
+    law = OutputZeroingControl(model, gait, gains, walk)
+    x = guess_from_gait(program, gait)
+    prog, n = program.prog, model.num_positions
+
+    def put(variables, values):
+        x[prog.FindDecisionVariableIndices(list(np.ravel(variables)))] = np.ravel(values)
+
+    q, v = dd.consistent_state(model, system.domain("rhs"), *gait_state(model, gait))
+    for dv in program.domains:
+        domain, edge = system.domain(dv.name), system.outgoing(dv.name)
+        passage = loop.run(q, v, dv.name, edge.target, max_time=2.0 * float(gait.duration[dv.name]))
+        if passage.failure or passage.domains != [dv.name, edge.target]:
+            raise CycleError(f"the closed loop of the gait did not pass {dv.name} → {edge.target}: "
+                             f"{passage.failure or ' → '.join(passage.domains)}")
+        times, first = np.unique(passage.times, return_index=True)  # the pre-reset state at a guard
+        states = passage.states[:, first]
+        t = dv.node_fraction * passage.time
+        qs = CubicHermiteSpline(times, states[:n].T, states[n:].T)(t)
+        vs = CubicSpline(times, states[n:].T)(t)
+        u = np.array([law.command(dv.name, qk, vk, tk).u for qk, vk, tk in zip(qs, vs, t)])
+        dynamics = [dd.solve_dynamics(model, domain, qk, vk, uk) for qk, vk, uk in zip(qs, vs, u)]
+        put(dv.q, qs)
+        put(dv.v, vs)
+        put(dv.a, np.array([d.vdot for d in dynamics]))
+        put(dv.u, u / U_SCALE)
+        if dv.lam.size:
+            put(dv.lam, np.array([d.lam for d in dynamics]) / F_SCALE)
+        put([dv.T], [passage.time])
+        if dv.name in program.impulses:
+            target = system.domain(edge.target)
+            impact = dd.impact(model, target.contacts, qs[-1], vs[-1], dd.locked_indices(model, target))
+            put(program.impulses[dv.name], impact.impulses / IMPULSE_SCALE)
+        q, v = passage.q, passage.v
     return x
 
 

@@ -22,13 +22,13 @@ from dataclasses import dataclass
 
 from hzd_drake.collocation import GaitOptions, GaitProgram
 from hzd_drake.gait import Gait
-from hzd_drake.gait_optimization import SolveReport, guess_from_gait, solve, variable_scales
+from hzd_drake.gait_optimization import SolveReport, guess_from_gait, guess_from_orbit, solve, variable_scales
 
 COARSEST_INTERVALS = 2
 DEFAULT_INTERVALS = 8
 """The command line's mesh and the benchmark's cold solve: 8 intervals are what a cold solve reaches
 in minutes, and their gaits are stable (fixed-point error ~5·10⁻⁴). The shipped gaits are refined
-to 16, where the certificate's fixed-point error falls below 10⁻⁴ (docs/findings.md §3)."""
+to 16 (``orbit_start``), where the certificate's fixed-point error falls below 10⁻⁴ (docs/findings.md §3)."""
 COARSE_IPOPT_OPTIONS = {"limited_memory_max_history": 100}
 """IPOPT on the stages before the last: a longer L-BFGS memory. Measured from the seed
 (docs/findings.md §3): subject 1, 2 intervals 496 → 120 iterations, 4 intervals 479 → 107. On
@@ -50,6 +50,18 @@ LAST_IPOPT_OPTIONS = {"mu_strategy": "monotone"}
 rose and fell again for hundreds of iterations there: subject 1's 8 intervals took 1416
 iterations (930 s) adaptive, 552 (351 s) monotone, from the same 4-interval gait, to a gait as
 close to the human data (findings §3)."""
+ORBIT_IPOPT_OPTIONS = LAST_IPOPT_OPTIONS | {"mu_init": 1e-5, "warm_start_init_point": "yes",
+                                            "warm_start_bound_push": 1e-9, "warm_start_mult_bound_push": 1e-9}
+"""IPOPT from the closed loop's cycle (``orbit_start``): a small barrier, and the start kept as it is
+instead of pushed into the bounds' interior. From that start IPOPT's defaults (μ from 0.1) wandered
+(cost 35 → 81 in 110 iterations, subject 1 on 16 intervals); these reached the shipped gaits in 406
+and 568 iterations (docs/findings.md §3)."""
+
+
+def _start_name(gait, orbit_start: bool) -> str:
+    if gait is None:
+        return "the human-data seed"
+    return "the closed loop's cycle of the previous gait" if orbit_start else "the previous gait"
 
 
 def mesh_sequence(intervals: int) -> list[int]:
@@ -68,7 +80,7 @@ class Stage:
 
 def optimize(subject, data, options: GaitOptions, solver: str = "ipopt", *, warm_start: Gait | None = None,
              human_data_path=None, progress=print, solver_options: dict | None = None,
-             scale_variables: bool = True, **solve_options) -> tuple[Gait, list[Stage]]:
+             scale_variables: bool = True, orbit_start: bool = False, **solve_options) -> tuple[Gait, list[Stage]]:
     """The gait on ``options.intervals`` intervals from the seed through ``mesh_sequence``, or,
     with ``warm_start``, in one solve from that gait. The returned gait records the final solve,
     with the solve time of all stages. ``solver_options`` go to every stage, over
@@ -76,20 +88,31 @@ def optimize(subject, data, options: GaitOptions, solver: str = "ipopt", *, warm
     starts from a gait solves in variables scaled to that gait's sizes (``scale_variables``;
     ``gait_optimization.variable_scales``); the seed's stage does not. A coarse IPOPT stage that
     has not converged on the long memory within ``COARSE_MAX_ITERATIONS`` is solved again on IPOPT's
-    default memory."""
+    default memory.
+
+    ``orbit_start`` (with ``warm_start``) starts the solve from the exact closed loop's cycle of
+    the warm start (``gait_optimization.guess_from_orbit``) on ``ORBIT_IPOPT_OPTIONS``, not from
+    its resample: the mesh refinement of the shipped 16-interval gaits."""
+    if orbit_start and warm_start is None:
+        raise ValueError("orbit_start needs a warm_start gait: its closed loop is the start")
     meshes = [options.intervals] if warm_start is not None else mesh_sequence(options.intervals)
     gait, stages, start = warm_start, [], time.perf_counter()
     for intervals in meshes:
         if solver == "snopt":
             defaults = SNOPT_SEED_OPTIONS if gait is None else {}
+        elif orbit_start:
+            defaults = ORBIT_IPOPT_OPTIONS
         else:
             defaults = COARSE_IPOPT_OPTIONS if intervals < meshes[-1] else LAST_IPOPT_OPTIONS
         stage_options = defaults | (solver_options or {})
         program = GaitProgram(subject, data, dataclasses.replace(options, intervals=intervals))
-        guess = None if gait is None else guess_from_gait(program, gait)
+        if gait is None:
+            guess = None
+        else:
+            guess = guess_from_orbit(program, gait) if orbit_start else guess_from_gait(program, gait)
         scales = None if guess is None or not scale_variables else variable_scales(program, guess)
         progress(f"{subject.name}: {intervals} intervals per domain, {program.prog.num_vars()} variables; "
-                 f"solving with {solver} from {'the human-data seed' if gait is None else 'the previous gait'} ...")
+                 f"solving with {solver} from {_start_name(gait, orbit_start)} ...")
         # The long memory under a cap, then the default memory: unless the user chose either.
         retry = (defaults is COARSE_IPOPT_OPTIONS and "max_iterations" not in solve_options
                  and not set(COARSE_IPOPT_OPTIONS) & set(solver_options or {}))

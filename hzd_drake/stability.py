@@ -71,7 +71,10 @@ class CycleError(RuntimeError):
 class Passage:
     """One run of the closed loop from ``start`` to the next entry into ``target``: the state
     just after that entry, when, through which transitions, and the peak |u| per actuator over
-    the integration steps. ``failure`` is empty when the target was reached."""
+    the integration steps. ``failure`` is empty when the target was reached. ``times`` and
+    ``states`` ([q; q̇] per column) are the integrator's steps from the start: a step that ends on
+    a guard is logged before its reset, and the zero-length advance that applies the reset may
+    log the same time again."""
 
     q: np.ndarray
     v: np.ndarray
@@ -79,6 +82,8 @@ class Passage:
     transitions: tuple[Transition, ...]
     peak_torque: np.ndarray
     failure: str = ""
+    times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    states: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     @property
     def domains(self) -> list[str]:
@@ -113,6 +118,7 @@ class ClosedLoop:
         builder.Connect(self.hybrid.GetOutputPort("domain"), self.controller.GetInputPort("domain"))
         builder.Connect(self.controller.GetOutputPort("u"), self.hybrid.GetInputPort("u"))
         self.torque_log = LogVectorOutput(self.controller.GetOutputPort("u"), builder)  # every step
+        self.state_log = LogVectorOutput(self.hybrid.GetOutputPort("state"), builder)
         self.diagram = builder.Build()
 
     def run(self, q, v, start: str, target: str, max_time: float) -> Passage:
@@ -142,7 +148,8 @@ class ClosedLoop:
         failure = failure or monitor.failure or self._check_entry(hybrid, target)
         torques = self.torque_log.FindLog(root).data()
         peak = np.abs(torques).max(axis=1) if torques.size else np.zeros(len(ACTUATORS))
-        return Passage(x[:nq], x[nq:], root.get_time(), log, peak, failure)
+        states = self.state_log.FindLog(root)
+        return Passage(x[:nq], x[nq:], root.get_time(), log, peak, failure, states.sample_times(), states.data())
 
     def _check_entry(self, hybrid_context, target: str) -> str:
         domain = self.hybrid.domain_name(hybrid_context)

@@ -403,6 +403,24 @@ def test_optimize_passes_the_period_bounds_and_the_torque_jump_on(capsys, tmp_pa
     assert (options.period_bounds, options.max_torque_jump_nm) == ((0.9, 1.1), 20.0)
 
 
+def test_optimize_refuses_an_orbit_start_without_a_warm_start(capsys, tmp_path):
+    with mock.patch("hzd_drake.optimize.optimize") as optimize:
+        assert_refused(capsys, "--orbit-start needs --warm-start", "optimize", "--orbit-start",
+                       "--out", str(tmp_path / "g.json"))
+    optimize.assert_not_called()
+    assert not (tmp_path / "g.json").exists()
+
+
+def test_optimize_passes_the_orbit_start_on(capsys, tmp_path):
+    from hzd_drake.gait import shipped_gait_path
+
+    with mock.patch("hzd_drake.optimize.optimize", side_effect=RuntimeError("stop")) as optimize, \
+            pytest.raises(RuntimeError, match="stop"):
+        main(["optimize", "--warm-start", str(shipped_gait_path(1)), "--orbit-start", "--intervals", "16",
+              "--out", str(tmp_path / "g.json")])
+    assert optimize.call_args.kwargs["orbit_start"] is True
+
+
 def test_optimize_refuses_a_bad_torque_jump_before_solving(capsys):
     with mock.patch("hzd_drake.optimize.solve") as solve:
         assert_refused(capsys, "--max-torque-jump", "optimize", "--max-torque-jump", "-1", "--intervals", "1")

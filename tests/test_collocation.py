@@ -2,6 +2,7 @@
 coarse-mesh solve."""
 
 import unittest
+from pathlib import Path
 
 import numpy as np
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
@@ -10,6 +11,8 @@ from hzd_drake.collocation import GaitOptions, GaitProgram, bernstein
 from hzd_drake.gait_optimization import seed, set_initial_guess
 from hzd_drake.human_data import subject_data
 from hzd_drake.subject import REFERENCE_SUBJECTS
+
+EXAMPLE_GAITS = Path(__file__).parents[1] / "examples" / "gaits"
 
 
 class BernsteinTest(unittest.TestCase):
@@ -195,7 +198,6 @@ class CoarseSolveTest(unittest.TestCase):
 
     def test_subject_1_two_intervals(self):
         import tempfile
-        from pathlib import Path
 
         from hzd_drake.gait import Gait
         from hzd_drake.gait_optimization import guess_from_gait, max_violation, solve, variable_scales
@@ -231,21 +233,49 @@ class MeshRefinementGuessTest(unittest.TestCase):
         t = np.linspace(0.0, 0.5, 23)
         np.testing.assert_allclose(_simpson_quadratic(t_nodes, f(t_nodes), t), f(t), atol=1e-12)
 
-    def test_the_shipped_gait_on_a_twice_finer_mesh_starts_near_its_dynamics(self):
-        """8 → 16 intervals: every node's dynamics residual (N·m or N) stays below 10; with linear
-        accelerations and forces it reached 26."""
+    @staticmethod
+    def refinement(number: int):
+        """The 8-interval example gait of subject ``number`` and its program on 16 intervals."""
         import dataclasses
 
-        from hzd_drake.gait import load_shipped_gait
+        from hzd_drake.gait import Gait
+
+        gait = Gait.load(EXAMPLE_GAITS / f"subject{number}_8_intervals.json", REFERENCE_SUBJECTS[number])
+        return gait, GaitProgram(REFERENCE_SUBJECTS[number], subject_data(number),
+                                 dataclasses.replace(gait.options, intervals=16))
+
+    @staticmethod
+    def worst_row(program, x, prefix: str) -> float:
+        """The largest |row| of the equality constraints named ``prefix``…"""
+        prog = program.prog
+        return max(np.abs(b.evaluator().Eval(prog.GetBindingVariableValues(b, x))).max()
+                   for b in prog.GetAllConstraints() if b.evaluator().get_description().startswith(prefix))
+
+    def worst_dynamics_row(self, program, x) -> float:
+        return self.worst_row(program, x, "dynamics_")
+
+    def test_a_gait_on_a_twice_finer_mesh_starts_near_its_dynamics(self):
+        """8 → 16 intervals: every node's dynamics residual (N·m or N) stays below 10; with linear
+        accelerations and forces it reached 26."""
         from hzd_drake.gait_optimization import guess_from_gait
 
-        gait = load_shipped_gait(2)
-        program = GaitProgram(REFERENCE_SUBJECTS[2], subject_data(2), dataclasses.replace(gait.options, intervals=16))
-        prog = program.prog
-        x = guess_from_gait(program, gait)
-        worst = max(np.abs(b.evaluator().Eval(prog.GetBindingVariableValues(b, x))).max()
-                    for b in prog.GetAllConstraints() if b.evaluator().get_description().startswith("dynamics_"))
-        self.assertLess(worst, 10.0)
+        gait, program = self.refinement(2)
+        self.assertLess(self.worst_dynamics_row(program, guess_from_gait(program, gait)), 10.0)
+
+    def test_the_closed_loop_s_cycle_starts_a_finer_mesh_on_its_dynamics(self):
+        """``guess_from_orbit``, 8 → 16 intervals of subject 1: eq. (1) holds at every node (q̈ and
+        λ solve it), where the resample leaves up to 5.4; the nodes follow one trajectory (every
+        Hermite–Simpson defect within 0.1); and the domains last what the coarse gait's do to
+        within a millisecond in all (their guards move with the mesh)."""
+        from hzd_drake.gait_optimization import guess_from_gait, guess_from_orbit
+
+        gait, program = self.refinement(1)
+        x = guess_from_orbit(program, gait)
+        self.assertLess(self.worst_dynamics_row(program, x), 1e-8)
+        self.assertGreater(self.worst_dynamics_row(program, guess_from_gait(program, gait)), 1.0)
+        self.assertLess(self.worst_row(program, x, "hermite_simpson_"), 0.1)
+        durations = x[program.prog.FindDecisionVariableIndices([dv.T for dv in program.domains])]
+        self.assertAlmostEqual(durations.sum(), gait.period, delta=1e-3)
 
 
 class MeshContinuationOptionsTest(unittest.TestCase):
@@ -307,6 +337,24 @@ class MeshContinuationOptionsTest(unittest.TestCase):
         from hzd_drake.optimize import SNOPT_SEED_OPTIONS
 
         self.assertEqual(self.stage_options("snopt"), [SNOPT_SEED_OPTIONS, {}, {}])
+
+    def test_a_start_from_the_closed_loop_s_cycle_gets_its_own_ipopt_options(self):
+        from unittest import mock
+
+        from hzd_drake import optimize as opt
+
+        report = mock.Mock(success=True, status="ok", solve_time_s=0.0, iterations=1, max_constraint_violation=0.0)
+        with mock.patch.object(opt, "solve", return_value=report) as solve, \
+                mock.patch.object(opt, "GaitProgram"), mock.patch.object(opt, "guess_from_orbit") as orbit, \
+                mock.patch.object(opt, "variable_scales", return_value="scales"), \
+                mock.patch.object(opt.Gait, "from_solution"):
+            opt.optimize(REFERENCE_SUBJECTS[1], None, GaitOptions(intervals=16), "ipopt", warm_start="gait",
+                         orbit_start=True, progress=lambda line: None)
+        orbit.assert_called_once()
+        self.assertEqual(solve.call_args.kwargs["solver_options"], opt.ORBIT_IPOPT_OPTIONS)
+        self.assertEqual(opt.ORBIT_IPOPT_OPTIONS["mu_init"], 1e-5)
+        with self.assertRaisesRegex(ValueError, "orbit_start needs a warm_start"):
+            opt.optimize(REFERENCE_SUBJECTS[1], None, GaitOptions(intervals=16), orbit_start=True)
         override = self.stage_options("snopt", solver_options={"Major step limit": 1.0})
         self.assertEqual(override, [{"Major step limit": 1.0}] * 3)
 
