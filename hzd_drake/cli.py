@@ -239,6 +239,7 @@ def cmd_optimize(args) -> None:
     from hzd_drake.collocation import GaitOptions
     from hzd_drake.gait import Gait
     from hzd_drake.optimize import optimize
+    from hzd_drake.stability import CycleError
 
     subject = subject_from_args(args)
     out = _output(args.out or f"{subject.name}_gait.json", "--out")
@@ -251,10 +252,14 @@ def cmd_optimize(args) -> None:
     if not low < high:
         raise CliError(f"--period-bounds must be increasing, got {low:g} {high:g}")
     options = GaitOptions(intervals=args.intervals, period_bounds=(low, high), max_torque_jump_nm=args.max_torque_jump)
-    gait, stages = optimize(subject, data, options, args.solver, warm_start=warm, orbit_start=args.orbit_start,
-                            human_data_path=args.human_data, progress=lambda line: print(line, flush=True),
-                            tolerance=args.tolerance, verbose=not args.quiet, solver_options=dict(args.solver_option),
-                            **({} if args.max_iterations is None else {"max_iterations": args.max_iterations}))
+    try:
+        gait, stages = optimize(subject, data, options, args.solver, warm_start=warm, orbit_start=args.orbit_start,
+                                human_data_path=args.human_data, progress=lambda line: print(line, flush=True),
+                                tolerance=args.tolerance, verbose=not args.quiet,
+                                solver_options=dict(args.solver_option),
+                                **({} if args.max_iterations is None else {"max_iterations": args.max_iterations}))
+    except CycleError as error:  # only the orbit start runs the closed loop
+        raise CliError(f"--orbit-start: {error}; refine without --orbit-start, or from a finer gait") from error
     gait.save(out)
     report = stages[-1].report
     result = {

@@ -411,6 +411,21 @@ def test_optimize_refuses_an_orbit_start_without_a_warm_start(capsys, tmp_path):
     assert not (tmp_path / "g.json").exists()
 
 
+def test_optimize_reports_a_closed_loop_that_does_not_cycle_from_the_warm_start(capsys, tmp_path):
+    """A coarse gait's closed loop can fail (subject 2's 4-interval gait: lhl was left at once)."""
+    from hzd_drake.gait import shipped_gait_path
+    from hzd_drake.stability import CycleError
+
+    failed = CycleError("the closed loop of the gait did not pass lts → lhl: lhl was left in zero time")
+    with mock.patch("hzd_drake.optimize.guess_from_orbit", side_effect=failed), \
+            mock.patch("hzd_drake.optimize.solve") as solve:
+        assert_refused(capsys, "--orbit-start: the closed loop of the gait did not pass lts → lhl", "optimize",
+                       "--warm-start", str(shipped_gait_path(1)), "--orbit-start", "--intervals", "2",
+                       "--out", str(tmp_path / "g.json"))
+    solve.assert_not_called()
+    assert not (tmp_path / "g.json").exists()
+
+
 def test_optimize_passes_the_orbit_start_on(capsys, tmp_path):
     from hzd_drake.gait import shipped_gait_path
 
