@@ -193,9 +193,9 @@ class ClosedLoopRuns(Fixture):
 class ShippedGaitCycle(unittest.TestCase):
     """One cycle of subject 1's shipped gait on the exact model (the certificate's closed loop,
     the toe strikes on the clock): all six domains in the cycle's order, each guard close to the
-    gait's own time, and back at rhs within the gait's mesh error of its start. The full
-    certificate (34 cycles, 10 min on one core, 6 on two) is ``hzd-drake stability``; its result is in
-    docs/findings.md §3."""
+    gait's own time, and back at rhs within the gait's mesh error of its start (with the free
+    swing springs of this default model: their sag, docs/findings.md §3). The full certificate
+    (34 cycles, ~3 min on one core) is ``hzd-drake stability``; its result is in findings §3."""
 
     def test_one_cycle_returns_near_its_start(self):
         model, gait = Model(SUBJECT), load_shipped_gait(1)
@@ -205,9 +205,9 @@ class ShippedGaitCycle(unittest.TestCase):
         self.assertEqual(passage.failure, "")
         self.assertEqual(passage.domains, ["rhs", "rts", "rhl", "lhs", "lts", "lhl", "rhs"])
         planned = np.cumsum([gait.domains[d].duration for d in passage.domains[:-1]])
-        np.testing.assert_allclose([t.time for t in passage.transitions], planned, atol=2e-3)
+        np.testing.assert_allclose([t.time for t in passage.transitions], planned, atol=1e-3)  # here 3.4e-4 s
         error = np.abs(P.end_state(passage) - z0).max()
-        self.assertLess(error, 1e-2)  # the certificate's fixed-point error here: 4.9e-3 (2-norm)
+        self.assertLess(error, 2e-3)  # here 3.6e-4 (7.7e-4 as a 2-norm)
 
 
 class JacobianAndEigenvalues(unittest.TestCase):
