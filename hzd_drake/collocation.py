@@ -518,8 +518,9 @@ class GaitProgram:
     def _add_torque_jumps(self, dv: DomainVariables, nxt: DomainVariables) -> None:
         """|u(first node of v⁺) − u(last node of v)| ≤ ``max_torque_jump_nm`` for every actuator.
         Why: a prosthesis switches its law at its own estimate of the domain switch, and where the
-        gait's torque jumps there (the 8-interval gaits of ``examples/gaits``: up to 158 N·m at the prosthesis knee) a
-        timing error is a torque error of that size for as long as it lasts (docs/findings.md §6).
+        gait's torque jumps there (the 8-interval gaits of ``examples/gaits``: up to 158 N·m at the
+        prosthesis knee) a timing error is a torque error of that size for as long as it lasts
+        (docs/findings.md §6).
         The paper has no such constraint; None (the default, the shipped gaits) leaves it out."""
         bound = self.options.max_torque_jump_nm
         if bound is None:

@@ -15,7 +15,8 @@ collocation error. The free-spring model (``lock_swing_springs=False``) adds eac
 spring as a fast mode (a 0.25 kg sole on 60 kN/m, 600 N·s/m: time constants 0.4 and 9.5 ms) whose
 sag moves the strike guards: on the 16-interval shipped gaits it leaves a fixed-point error of
 7.3·10⁻⁴ / 3.9·10⁻⁴ where the NLP's model gives 2.9·10⁻⁵ / 6.5·10⁻⁵ (docs/findings.md §3). Both
-models are certified stable; the free one is a check of robustness to that unmodelled mode.
+models certify both shipped gaits stable; the free one checks the orbit against that unmodelled
+mode.
 
 Coordinates. The dynamics do not depend on the forward position q_x, which advances by a stride
 per cycle, so P acts on z = (q without q_x, q̇) ∈ ℝ²¹ (q_x is put back as 0). States of rhs form
