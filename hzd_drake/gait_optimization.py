@@ -330,7 +330,7 @@ def guess_from_orbit(program: GaitProgram, gait, *, max_step: float = 1e-3) -> n
     q, v = dd.consistent_state(model, system.domain("rhs"), *gait_state(model, gait))
     for dv in program.domains:
         domain, edge = system.domain(dv.name), system.outgoing(dv.name)
-        passage = loop.run(q, v, dv.name, edge.target, max_time=2.0 * float(gait.duration[dv.name]))
+        passage = loop.run(q, v, dv.name, edge.target, max_time=2.0 * gait.period)
         if passage.failure or passage.domains != [dv.name, edge.target]:
             raise CycleError(f"the closed loop of the gait did not pass {dv.name} → {edge.target}: "
                              f"{passage.failure or ' → '.join(passage.domains)}")
