@@ -298,7 +298,7 @@ def guess_from_orbit(program: GaitProgram, gait, *, max_step: float = 1e-3) -> n
     the duration the loop took; q at the nodes by cubic Hermite (with q̇) through the steps, q̇ by
     a cubic spline; u the controller's at the node; q̈ and λ from eq. (1) with the NLP's rows (its
     locked swing springs); the impulses of the loop's impacts onto those rows; α, δ and v^d_hip the
-    gait's (``guess_from_gait``).
+    gait's (``Gait.put_parameters``).
 
     Why, measured from subject 1's 8-interval gait onto 16 intervals (docs/findings.md §3): from
     this start IPOPT (``optimize.ORBIT_IPOPT_OPTIONS``) converged in 406 iterations to the shipped
@@ -321,12 +321,13 @@ def guess_from_orbit(program: GaitProgram, gait, *, max_step: float = 1e-3) -> n
     gains = OutputZeroingGains(gait.options.output_epsilon)
     loop = ClosedLoop(model, gait, system=walk, gains=gains, max_step=max_step)
     law = OutputZeroingControl(model, gait, gains, walk)
-    x = guess_from_gait(program, gait)
     prog, n = program.prog, model.num_positions
+    x = prog.GetInitialGuess(prog.decision_variables())
 
     def put(variables, values):
         x[prog.FindDecisionVariableIndices(list(np.ravel(variables)))] = np.ravel(values)
 
+    gait.put_parameters(program, put)  # the durations and impulses are the loop's, below
     q, v = dd.consistent_state(model, system.domain("rhs"), *gait_state(model, gait))
     for dv in program.domains:
         domain, edge = system.domain(dv.name), system.outgoing(dv.name)
