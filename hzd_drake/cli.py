@@ -237,17 +237,23 @@ def cmd_optimize(args) -> None:
     """Six-domain HZD gait optimization from the human-data seed (paper §III)."""
     from hzd_drake import human_data as hd
     from hzd_drake.collocation import GaitOptions
-    from hzd_drake.gait import Gait
+    from hzd_drake.gait import Gait, shipped_gait_path
     from hzd_drake.optimize import optimize
     from hzd_drake.stability import CycleError
 
     subject = subject_from_args(args)
     out = _output(args.out or f"{subject.name}_gait.json", "--out")
     data = hd.load_human_data(args.human_data) if args.human_data else hd.subject_data(_data_set_number(subject))
-    # Mesh refinement or a changed model: the warm start is a guess, so an older model's gait will do.
-    warm = Gait.load(args.warm_start, subject, same_model=False) if args.warm_start else None
+    if args.library_start and args.warm_start:
+        raise CliError("--library-start picks the warm start itself; give it or --warm-start, not both")
+    # The warm start is a guess: an older model's gait will do, and another subject's is scaled to this one.
+    start = shipped_gait_path(_data_set_number(subject)) if args.library_start else args.warm_start
+    warm = Gait.load(start) if start else None
     if args.orbit_start and warm is None:
         raise CliError("--orbit-start needs --warm-start: the warm start's closed loop is the start")
+    if args.orbit_start and warm.subject != subject:
+        raise CliError(f"--orbit-start needs a warm start of this subject; {start} is {warm.subject.name}'s "
+                       "(without --orbit-start it is scaled to this subject)")
     low, high = args.period_bounds or GaitOptions.period_bounds
     if not low < high:
         raise CliError(f"--period-bounds must be increasing, got {low:g} {high:g}")
@@ -399,6 +405,19 @@ def _total_iterations(stages) -> int | None:
     return None if None in counts else sum(counts)
 
 
+def _describe(subject: Subject) -> str:
+    return f"{subject.height_m:g} m, {subject.mass_kg:g} kg, {subject.sex}"
+
+
+def _solve_record(gait, stages) -> dict:
+    """What the benchmark reports of one ``optimize`` run."""
+    return {"solve_time_s": gait.solve_time_s, "success": stages[-1].report.success,
+            "status": stages[-1].report.status, "iterations": _total_iterations(stages),
+            "stages": [{"intervals": st.intervals, "solve_time_s": st.report.solve_time_s,
+                        "iterations": st.report.iterations} for st in stages],
+            "max_constraint_violation": gait.max_constraint_violation}
+
+
 def cmd_bench(args) -> None:
     """The benchmarks side by side (DESIGN §6): cold gait solves, controller tick times, the
     closed loop's realtime factor. Measured here, never in timed unit tests."""
@@ -437,16 +456,18 @@ def cmd_bench(args) -> None:
         for number, subject in REFERENCE_SUBJECTS.items():
             for solver in ("ipopt", "snopt"):
                 print(f"trajopt: subject {number}, {solver} ...", flush=True)
-                gait, stages = optimize(subject, hd.subject_data(number), GaitOptions(intervals=DEFAULT_INTERVALS),
-                                        solver, progress=lambda line: None)
-                run = result["trajopt"].setdefault(subject.name, {})[solver] = {
-                    "solve_time_s": gait.solve_time_s, "success": stages[-1].report.success,
-                    "status": stages[-1].report.status,
-                    "iterations": _total_iterations(stages),
-                    "stages": [{"intervals": st.intervals, "solve_time_s": st.report.solve_time_s,
-                                "iterations": st.report.iterations} for st in stages],
-                    "max_constraint_violation": gait.max_constraint_violation}
+                run = result["trajopt"].setdefault(subject.name, {})[solver] = _solve_record(*optimize(
+                    subject, hd.subject_data(number), GaitOptions(intervals=DEFAULT_INTERVALS), solver,
+                    progress=lambda line: None))
                 print(f"  {json.dumps(run)}", flush=True)  # each solve as it ends: they take minutes
+        # Issue 4's new subject, started from the library (``optimize --library-start``).
+        new = Subject(1.65, 60.0, "female", name="new_subject")
+        number = _data_set_number(new)
+        print(f"trajopt: {_describe(new)}, ipopt from subject {number}'s shipped gait ...", flush=True)
+        run = result["trajopt"]["library_start"] = {"subject": _describe(new), "from": f"subject{number}", **_solve_record(
+            *optimize(new, hd.subject_data(number), GaitOptions(intervals=DEFAULT_INTERVALS), "ipopt",
+                      warm_start=load_shipped_gait(number), progress=lambda line: None))}
+        print(f"  {json.dumps(run)}", flush=True)
     lines = [f"{name}: {json.dumps(value)}" for name, value in result.items() if name != "controller_tick_ms"]
     lines.append("controller tick (ms): median {median:.3f}, p99 {p99:.3f}, rebuilt median {rebuilt_median:.3f}"
                  .format(**result["controller_tick_ms"]))
@@ -497,7 +518,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--intervals", type=_positive_int, default=8,  # optimize.DEFAULT_INTERVALS
                    help="Hermite-Simpson intervals per domain (default 8; the shipped gaits have 16; "
                         "solved through 2, 4, ... from the seed)")
-    p.add_argument("--warm-start", help="start from this gait file (e.g. a coarser mesh's solution)")
+    p.add_argument("--warm-start", help="start from this gait file (e.g. a coarser mesh's solution; another "
+                                        "subject's gait is scaled to this subject)")
+    p.add_argument("--library-start", action="store_true",
+                   help="start from the shipped gait of the reference subject nearest in stature, scaled to this "
+                        "subject: one solve on the final mesh instead of the seed's mesh continuation")
     p.add_argument("--orbit-start", action="store_true",
                    help="with --warm-start: start from its exact closed loop's cycle, not its resample "
                         "(how the shipped gaits were refined to 16 intervals)")

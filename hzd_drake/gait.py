@@ -384,10 +384,10 @@ class Gait:
         return path
 
     @classmethod
-    def load(cls, path: str | os.PathLike, subject: Subject | None = None, *, same_model: bool = True) -> Gait:
+    def load(cls, path: str | os.PathLike, subject: Subject | None = None) -> Gait:
         """Read and validate a gait file; with ``subject``, refuse a gait made for another subject
-        or (unless ``same_model`` is False: a warm start is only a guess) another model of it
-        (``model_sha256``)."""
+        or another model of it (``model_sha256``). A warm start is only a guess and is loaded
+        without ``subject``."""
         path = Path(path)
         try:
             text = path.read_text()
@@ -399,7 +399,7 @@ class Gait:
             raise GaitFileError(f"gait file {path} is not valid JSON ({error})") from None
         gait = _from_document(_Fields(document, "", str(path)))
         if subject is not None:
-            _check_subject(gait, subject, path, same_model)
+            _check_subject(gait, subject, path)
         return gait
 
 
@@ -431,10 +431,10 @@ def _domain_from_variables(program: GaitProgram, dv, nxt, value, start: float) -
     )
 
 
-def _check_subject(gait: Gait, subject: Subject, path: Path, same_model: bool = True) -> None:
-    """Refuse a gait for another subject, or (``same_model``) for an older model of the same subject."""
+def _check_subject(gait: Gait, subject: Subject, path: Path) -> None:
+    """Refuse a gait for another subject, or for an older model of the same subject."""
     expected = model_sha256(Model(subject))
-    if expected == gait.model_sha256 or (subject == gait.subject and not same_model):
+    if expected == gait.model_sha256:
         return
     if subject == gait.subject:
         raise GaitFileError(f"gait file {path} was optimized on an older model of subject {_describe(subject)}: "

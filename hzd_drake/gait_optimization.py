@@ -19,6 +19,7 @@ from pydrake.solvers import IpoptSolver, SnoptSolver, SolverOptions
 from hzd_drake.collocation import F_SCALE, IMPULSE_SCALE, U_SCALE, GaitProgram
 from hzd_drake.domain_dynamics import constraint_jacobian
 from hzd_drake.human_data import DOMAIN_PERCENT, JOINTS
+from hzd_drake.model import Model
 from hzd_drake.phase import delta_row
 from hzd_drake.scaled_program import scaled_program
 
@@ -288,7 +289,49 @@ def guess_from_gait(program: GaitProgram, gait) -> np.ndarray:
         if d.lam.size:
             put(dv.lam, quadratic(d.lam) / F_SCALE)
     gait.put_parameters(program, put)
+    if gait.subject != program.subject:
+        _scale_to_subject(program, x, gait.subject)
     return x
+
+
+def _total_mass(subject) -> float:
+    plant = Model(subject).plant
+    return plant.CalcTotalMass(plant.CreateDefaultContext())
+
+
+def _scale_to_subject(program: GaitProgram, x: np.ndarray, source) -> None:
+    """Carry a decision vector resampled from ``source``'s gait over to ``program``'s subject by
+    dynamic similarity (in place): lengths scale with the stature ratio r, times with √r (equal
+    Froude number), forces with the ratio m of the models' total masses (the prosthesis is the
+    same device for everyone), so the base's position by r, its rates by √r, the joint rates by
+    1/√r and accelerations by 1/r, torques by m r, contact forces by m, impulses by m √r; the
+    ground springs are the same 60 kN/m for everyone, so their deflections scale by m. Joint
+    angles, α and δ are kept.
+
+    Why: issue 4's 1.65 m, 60 kg subject from subject 1's 8-interval gait starts at a largest
+    dynamics residual of 146 copied as it is, 13 scaled; IPOPT then needs 217 iterations (82 s)
+    instead of 254 (97 s), and 353 s from the seed (docs/findings.md §3)."""
+    prog, model = program.prog, program.model
+    r, m = program.subject.height_m / source.height_m, _total_mass(program.subject) / _total_mass(source)
+    root = np.sqrt(r)
+
+    def scale(variables, factor):
+        x[prog.FindDecisionVariableIndices(list(np.ravel(variables)))] *= factor
+
+    base = [model.index("q_x"), model.index("q_z")]
+    springs = [model.index("q_rs"), model.index("q_ls")]
+    angles = np.setdiff1d(np.arange(model.num_positions), base + springs)
+    for dv in program.domains:
+        for columns, length in ((base, r), (springs, m), (angles, 1.0)):
+            scale(dv.q[:, columns], length)
+            scale(dv.v[:, columns], length / root)
+            scale(dv.a[:, columns], length / r)
+        scale(dv.u, m * r)
+        scale(dv.lam, m)
+        scale([dv.T], root)
+        scale(dv.v_hip, root)
+    for impulse in program.impulses.values():
+        scale(impulse, m * root)
 
 
 def guess_from_orbit(program: GaitProgram, gait, *, max_step: float = 1e-3) -> np.ndarray:

@@ -58,9 +58,11 @@ instead of pushed into the bounds' interior. From that start IPOPT's defaults (Î
 and 568 iterations (docs/findings.md Â§3)."""
 
 
-def _start_name(gait, orbit_start: bool) -> str:
+def _start_name(gait, orbit_start: bool, subject) -> str:
     if gait is None:
         return "the human-data seed"
+    if gait.subject != subject:
+        return f"{gait.subject.name}'s gait scaled to {subject.name}"
     return "the closed loop's cycle of the previous gait" if orbit_start else "the previous gait"
 
 
@@ -90,11 +92,16 @@ def optimize(subject, data, options: GaitOptions, solver: str = "ipopt", *, warm
     has not converged on the long memory within ``COARSE_MAX_ITERATIONS`` is solved again on IPOPT's
     default memory.
 
+    A ``warm_start`` of another subject is scaled to ``subject`` by dynamic similarity
+    (``gait_optimization.guess_from_gait``): the library start of a new subject.
+
     ``orbit_start`` (with ``warm_start``) starts the solve from the exact closed loop's cycle of
     the warm start (``gait_optimization.guess_from_orbit``) on ``ORBIT_IPOPT_OPTIONS``, not from
     its resample: the mesh refinement of the shipped 16-interval gaits."""
     if orbit_start and warm_start is None:
         raise ValueError("orbit_start needs a warm_start gait: its closed loop is the start")
+    if orbit_start and warm_start.subject != subject:
+        raise ValueError("orbit_start needs a warm_start gait of the same subject: its closed loop is the start")
     meshes = [options.intervals] if warm_start is not None else mesh_sequence(options.intervals)
     gait, stages, start = warm_start, [], time.perf_counter()
     for intervals in meshes:
@@ -112,7 +119,7 @@ def optimize(subject, data, options: GaitOptions, solver: str = "ipopt", *, warm
             guess = guess_from_orbit(program, gait) if orbit_start else guess_from_gait(program, gait)
         scales = None if guess is None or not scale_variables else variable_scales(program, guess)
         progress(f"{subject.name}: {intervals} intervals per domain, {program.prog.num_vars()} variables; "
-                 f"solving with {solver} from {_start_name(gait, orbit_start)} ...")
+                 f"solving with {solver} from {_start_name(gait, orbit_start, subject)} ...")
         # The long memory under a cap, then the default memory: unless the user chose either.
         retry = (defaults is COARSE_IPOPT_OPTIONS and "max_iterations" not in solve_options
                  and not set(COARSE_IPOPT_OPTIONS) & set(solver_options or {}))

@@ -380,6 +380,25 @@ def test_bench_reports_the_best_of_its_repeats(capsys):
     assert [c.args[1] for c in simulate.call_args_list] == [0.5] * 6
 
 
+def test_bench_solves_both_subjects_cold_with_both_solvers_and_a_new_subject_from_the_library(capsys):
+    stage = mock.Mock(intervals=8, report=mock.Mock(success=True, status="Success", solve_time_s=1.0, iterations=3))
+    solved = (mock.Mock(solve_time_s=2.0, max_constraint_violation=1e-8), [stage])
+    with mock.patch("hzd_drake.controllers.bench.tick_benchmark",
+                    return_value={"rhs": {"median": 0.3, "p99": 0.7, "rebuilt_median": 2.0}}), \
+            mock.patch("hzd_drake.closed_loop.build_closed_loop"), \
+            mock.patch("hzd_drake.closed_loop.simulate", return_value=mock.Mock(realtime_factor=1.0)), \
+            mock.patch("hzd_drake.optimize.optimize", return_value=solved) as optimize:
+        assert main(["bench", "--repeats", "1", "--duration", "0.1", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["trajopt"]
+    calls = optimize.call_args_list
+    assert [(c.args[0].name, c.args[3], c.kwargs.get("warm_start")) for c in calls[:4]] == [
+        ("subject1", "ipopt", None), ("subject1", "snopt", None), ("subject2", "ipopt", None), ("subject2", "snopt", None)]
+    new, warm = calls[4].args[0], calls[4].kwargs["warm_start"]
+    assert (new.height_m, new.mass_kg, new.sex, warm.subject.name) == (1.65, 60.0, "female", "subject1")
+    assert result["library_start"]["from"] == "subject1"
+    assert result["subject2"]["snopt"]["iterations"] == 3
+
+
 def test_commands_refuse_a_missing_gait_file(capsys, tmp_path):
     absent = tmp_path / "absent.json"
     assert_refused(capsys, f"cannot read gait file {absent}", "simulate", "--gait", absent)
@@ -434,6 +453,35 @@ def test_optimize_passes_the_orbit_start_on(capsys, tmp_path):
         main(["optimize", "--warm-start", str(shipped_gait_path(1)), "--orbit-start", "--intervals", "16",
               "--out", str(tmp_path / "g.json")])
     assert optimize.call_args.kwargs["orbit_start"] is True
+
+
+@pytest.mark.parametrize("height, nearest", [("1.65", "subject1"), ("1.86", "subject2")])
+def test_optimize_library_start_is_the_shipped_gait_of_the_subject_nearest_in_stature(capsys, tmp_path, height,
+                                                                                       nearest):
+    with mock.patch("hzd_drake.optimize.optimize", side_effect=RuntimeError("stop")) as optimize, \
+            pytest.raises(RuntimeError, match="stop"):
+        main(["optimize", "--height", height, "--mass", "60", "--sex", "female", "--library-start",
+              "--out", str(tmp_path / "g.json")])
+    assert optimize.call_args.kwargs["warm_start"].subject.name == nearest
+
+
+def test_optimize_refuses_a_library_start_with_a_warm_start(capsys, tmp_path):
+    from hzd_drake.gait import shipped_gait_path
+
+    with mock.patch("hzd_drake.optimize.optimize") as optimize:
+        assert_refused(capsys, "--library-start picks the warm start itself", "optimize", "--library-start",
+                       "--warm-start", str(shipped_gait_path(1)), "--out", str(tmp_path / "g.json"))
+    optimize.assert_not_called()
+
+
+def test_optimize_refuses_an_orbit_start_from_another_subjects_gait(capsys, tmp_path):
+    from hzd_drake.gait import shipped_gait_path
+
+    with mock.patch("hzd_drake.optimize.optimize") as optimize:
+        assert_refused(capsys, "--orbit-start needs a warm start of this subject", "optimize", "--subject", "2",
+                       "--warm-start", str(shipped_gait_path(1)), "--orbit-start", "--out", str(tmp_path / "g.json"))
+    optimize.assert_not_called()
+    assert not (tmp_path / "g.json").exists()
 
 
 def test_optimize_refuses_a_bad_torque_jump_before_solving(capsys):

@@ -278,6 +278,27 @@ class MeshRefinementGuessTest(unittest.TestCase):
         self.assertAlmostEqual(durations.sum(), gait.period, delta=1e-3)
 
 
+    def test_another_subjects_gait_is_scaled_to_the_subject(self):
+        """Issue 4's 1.65 m, 60 kg subject from subject 1's gait: scaled by dynamic similarity, the
+        largest dynamics residual is 13 (N or N·m); copied as it is, 104. The stride lasts √r of
+        subject 1's (r the stature ratio)."""
+        import dataclasses
+
+        from hzd_drake.gait import Gait
+        from hzd_drake.gait_optimization import guess_from_gait
+        from hzd_drake.subject import Subject
+
+        new = Subject(1.65, 60.0, "female")
+        gait = Gait.load(EXAMPLE_GAITS / "subject1_8_intervals.json", REFERENCE_SUBJECTS[1])
+        program = GaitProgram(new, subject_data(1), dataclasses.replace(gait.options, intervals=2))
+        scaled = guess_from_gait(program, gait)
+        copied = guess_from_gait(program, dataclasses.replace(gait, subject=new))
+        self.assertLess(self.worst_dynamics_row(program, scaled), 20.0)
+        self.assertGreater(self.worst_dynamics_row(program, copied), 5 * self.worst_dynamics_row(program, scaled))
+        durations = program.prog.FindDecisionVariableIndices([dv.T for dv in program.domains])
+        self.assertAlmostEqual(scaled[durations].sum(), gait.period * np.sqrt(1.65 / 1.7), places=9)
+
+
 class MeshContinuationOptionsTest(unittest.TestCase):
     """``optimize`` gives IPOPT's coarse stages the longer L-BFGS memory and the last one the
     monotone μ, SNOPT's seed stage a step limit, and the user's solver options override these on
@@ -348,13 +369,16 @@ class MeshContinuationOptionsTest(unittest.TestCase):
                 mock.patch.object(opt, "GaitProgram"), mock.patch.object(opt, "guess_from_orbit") as orbit, \
                 mock.patch.object(opt, "variable_scales", return_value="scales"), \
                 mock.patch.object(opt.Gait, "from_solution"):
-            opt.optimize(REFERENCE_SUBJECTS[1], None, GaitOptions(intervals=16), "ipopt", warm_start="gait",
-                         orbit_start=True, progress=lambda line: None)
+            opt.optimize(REFERENCE_SUBJECTS[1], None, GaitOptions(intervals=16), "ipopt",
+                         warm_start=mock.Mock(subject=REFERENCE_SUBJECTS[1]), orbit_start=True, progress=lambda line: None)
         orbit.assert_called_once()
         self.assertEqual(solve.call_args.kwargs["solver_options"], opt.ORBIT_IPOPT_OPTIONS)
         self.assertEqual(opt.ORBIT_IPOPT_OPTIONS["mu_init"], 1e-5)
         with self.assertRaisesRegex(ValueError, "orbit_start needs a warm_start"):
             opt.optimize(REFERENCE_SUBJECTS[1], None, GaitOptions(intervals=16), orbit_start=True)
+        with self.assertRaisesRegex(ValueError, "orbit_start needs a warm_start gait of the same subject"):
+            opt.optimize(REFERENCE_SUBJECTS[1], None, GaitOptions(intervals=16), orbit_start=True,
+                         warm_start=mock.Mock(subject=REFERENCE_SUBJECTS[2]))
         override = self.stage_options("snopt", solver_options={"Major step limit": 1.0})
         self.assertEqual(override, [{"Major step limit": 1.0}] * 3)
 

@@ -282,13 +282,6 @@ class CorruptFileTest(GaitTestCase):
         doc["model_sha256"] = "0" * 64
         self.assertRefused(self.write(doc), "older model of subject 'subject1'", subject=self.subject)
 
-    def test_an_older_models_gait_is_a_warm_start_for_its_subject_only(self):
-        doc = self.document()
-        doc["model_sha256"] = "0" * 64
-        path = self.write(doc)
-        self.assertEqual(Gait.load(path, self.subject, same_model=False).model_sha256, "0" * 64)
-        with self.assertRaisesRegex(GaitFileError, "not for subject 'subject2'"):
-            Gait.load(path, reference_subject(2), same_model=False)
 
     def test_changed_user_csv(self):
         csv = self.folder / "my_walk.csv"
