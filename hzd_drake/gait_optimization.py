@@ -294,9 +294,8 @@ def guess_from_gait(program: GaitProgram, gait) -> np.ndarray:
     return x
 
 
-def _total_mass(subject) -> float:
-    plant = Model(subject).plant
-    return plant.CalcTotalMass(plant.CreateDefaultContext())
+def _total_mass(model: Model) -> float:
+    return model.plant.CalcTotalMass(model.plant.CreateDefaultContext())
 
 
 def _scale_to_subject(program: GaitProgram, x: np.ndarray, source) -> None:
@@ -309,10 +308,10 @@ def _scale_to_subject(program: GaitProgram, x: np.ndarray, source) -> None:
     angles, α and δ are kept.
 
     Why: issue 4's 1.65 m, 60 kg subject from subject 1's 8-interval gait starts at a largest
-    dynamics residual of 146 copied as it is, 13 scaled; IPOPT then needs 217 iterations (82 s)
+    dynamics residual of 124 copied as it is, 13 scaled; IPOPT then needs 217 iterations (82 s)
     instead of 254 (97 s), and 353 s from the seed (docs/findings.md §3)."""
     prog, model = program.prog, program.model
-    r, m = program.subject.height_m / source.height_m, _total_mass(program.subject) / _total_mass(source)
+    r, m = program.subject.height_m / source.height_m, _total_mass(model) / _total_mass(Model(source))
     root = np.sqrt(r)
 
     def scale(variables, factor):
