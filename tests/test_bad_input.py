@@ -465,6 +465,20 @@ def test_optimize_library_start_is_the_shipped_gait_of_the_subject_nearest_in_st
     assert optimize.call_args.kwargs["warm_start"].subject.name == nearest
 
 
+def test_optimize_takes_an_older_models_gait_as_a_warm_start(capsys, tmp_path):
+    """A warm start is only a guess: a gait of an older model of the subject is loaded as it is."""
+    from hzd_drake.gait import shipped_gait_path
+
+    document = json.loads(shipped_gait_path(1).read_text())
+    document["model_sha256"] = "0" * 64
+    older = tmp_path / "older.json"
+    older.write_text(json.dumps(document))
+    with mock.patch("hzd_drake.optimize.optimize", side_effect=RuntimeError("stop")) as optimize, \
+            pytest.raises(RuntimeError, match="stop"):
+        main(["optimize", "--warm-start", str(older), "--out", str(tmp_path / "g.json")])
+    assert optimize.call_args.kwargs["warm_start"].model_sha256 == "0" * 64
+
+
 def test_optimize_refuses_a_library_start_with_a_warm_start(capsys, tmp_path):
     from hzd_drake.gait import shipped_gait_path
 

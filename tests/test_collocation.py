@@ -277,7 +277,6 @@ class MeshRefinementGuessTest(unittest.TestCase):
         durations = x[program.prog.FindDecisionVariableIndices([dv.T for dv in program.domains])]
         self.assertAlmostEqual(durations.sum(), gait.period, delta=1e-3)
 
-
     def test_another_subjects_gait_is_scaled_to_the_subject(self):
         """Issue 4's 1.65 m, 60 kg subject from subject 1's gait: scaled by dynamic similarity, the
         largest dynamics residual is 13 (N or N·m); copied as it is, 104. The stride lasts √r of

@@ -282,7 +282,6 @@ class CorruptFileTest(GaitTestCase):
         doc["model_sha256"] = "0" * 64
         self.assertRefused(self.write(doc), "older model of subject 'subject1'", subject=self.subject)
 
-
     def test_changed_user_csv(self):
         csv = self.folder / "my_walk.csv"
         shutil.copy(resources.files("hzd_drake") / "data" / hd.SHIPPED_FILES["winter_average"], csv)
