@@ -36,6 +36,13 @@ solver: osqp                   # osqp | clarabel (see controllers/id_clf_qp.py)
 pd_kp: 150.0
 pd_kd: 8.0
 pd_kv: 20.0
+# "impedance" mode (not the paper's; docs/findings.md §6, session 18): the gait's torque at the
+# phase plus this PD on the same outputs. Chosen from nine gain pairs on the thigh phase: with
+# 600/40 both subjects walk 11 and 16 strides without a handrail; 650/45 and 700/45 each fell one
+# subject after 6 strides. Estimate: stiffer than the baseline, as a stance knee needs.
+impedance_kp: 600.0
+impedance_kd: 40.0
+impedance_kv: 20.0
 damping: 2.0                   # N·m·s/rad, last-resort fallback u = −damping θ̇
 
 # Sensor plausibility ranges (beyond them an input is a fault).

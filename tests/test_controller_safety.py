@@ -12,6 +12,7 @@ from pydrake.solvers import MathematicalProgramResult
 from hzd_drake import human_data as hd
 from hzd_drake import ports
 from hzd_drake.controllers import Memory, ProsthesisControl, Status, human_data_gait, sensor_vectors, surface_state
+from hzd_drake.gait import load_shipped_gait
 from hzd_drake.model import Model
 from hzd_drake.subject import reference_subject
 
@@ -19,6 +20,8 @@ MODEL = Model(reference_subject(1), subsystem=True)
 GAIT = human_data_gait(MODEL.subject, hd.subject_data(1))
 U_MAX = MODEL.effort_limits()
 CONTROLS = {mode: ProsthesisControl(MODEL, GAIT, mode) for mode in ("sensor", "no-sensor", "pd")}
+# The impedance mode needs the gait's nodes: the shipped gait's, at the same phases.
+CONTROLS["impedance"] = ProsthesisControl(MODEL, load_shipped_gait(1), "impedance")
 Q, V, T = surface_state(MODEL, GAIT, "rhl", 0.4)
 ENCODERS, IMU = sensor_vectors(MODEL, Q, V)
 GOOD = dict(encoders=ENCODERS, imu=IMU, load_cell=np.array([0.0, -400.0, 0.0]), insole=np.array([400.0, 40.0]))
@@ -91,7 +94,8 @@ class FallbackTest(unittest.TestCase):
         np.testing.assert_allclose(command.torque, expected.torque, atol=1e-6)
 
     def test_bad_forces_fall_back_to_pd_in_the_sensor_mode_only(self):
-        for mode, expected in (("sensor", Status.BAD_FORCE), ("no-sensor", Status.OK), ("pd", Status.OK)):
+        for mode, expected in (("sensor", Status.BAD_FORCE), ("no-sensor", Status.OK), ("pd", Status.OK),
+                               ("impedance", Status.OK)):
             command = tick(mode, load_cell=np.array([np.nan, 0.0, 0.0]))
             self.assertEqual(command.status, expected, mode)
             assert_safe(self, command)

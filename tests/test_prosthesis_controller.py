@@ -357,6 +357,32 @@ class OptimizedGaitTest(unittest.TestCase):
         fallback, baseline = both("lts", 3, 0.5 * float(n.t[3] + n.t[4]))
         np.testing.assert_allclose(fallback.torque, 0.5 * (n.torque[3] + n.torque[4]) + baseline.torque, atol=1e-9)
 
+    def test_the_impedance_mode_is_the_gaits_torque_plus_its_own_pd(self):
+        """The "impedance" mode (not the paper's) commands at each node that node's torque plus
+        the PD law on the same sensors with its own gains: computed here by the PD mode with
+        those gains in place of the baseline's."""
+        impedance = ProsthesisControl(MODEL, self.gait, "impedance")
+        c = impedance.config
+        self.assertNotEqual(c.impedance_gains, c.pd_gains)
+        pd = ProsthesisControl(MODEL, self.gait, "pd", c.replace(pd_kp=c.impedance_kp, pd_kd=c.impedance_kd,
+                                                                 pd_kv=c.impedance_kv))
+        u_max, lost = MODEL.effort_limits(), np.full(ports.LOAD_CELL_SIZE, np.nan)
+        for domain, n in self.nodes.items():
+            for k in (0, len(n.t) // 2, len(n.t) - 1):
+                encoders, imu, _, insole = n.sensors(k, MODEL)
+                memory = Memory(index(domain), -float(n.t[k]))
+                # No force sensor: a lost load cell changes nothing.
+                command, baseline = (ctl.tick(0.0, encoders, imu, lost, insole, index(domain), memory)
+                                     for ctl in (impedance, pd))
+                with self.subTest(domain=domain, node=k):
+                    self.assertEqual(command.status, Status.OK)
+                    np.testing.assert_allclose(command.torque, np.clip(n.torque[k] + baseline.torque, -u_max, u_max),
+                                               atol=1e-9)
+
+    def test_the_impedance_mode_needs_the_gaits_nodes(self):
+        with self.assertRaisesRegex(ValueError, "node trajectories"):
+            ProsthesisControl(MODEL, human_data_gait(MODEL.subject, hd.subject_data(1)), "impedance")
+
     def test_the_gaits_phase_rises_node_by_node(self):
         """The fallback reads the gait's torque as a function of τ: τ must rise along the nodes."""
         for domain, n in self.nodes.items():

@@ -40,6 +40,9 @@ class ControllerConfig:
     pd_kp: float
     pd_kd: float
     pd_kv: float
+    impedance_kp: float
+    impedance_kd: float
+    impedance_kv: float
     damping: float
     max_abs_angle: float
     max_abs_rate: float
@@ -60,6 +63,16 @@ class ControllerConfig:
             raise ValueError(f"controller config: stuck_encoder_ticks must be an integer ≥ 0, got {self.stuck_encoder_ticks}")
         if self.solver not in SOLVERS:
             raise ValueError(f"controller config: solver must be one of {SOLVERS}, got {self.solver!r}")
+
+    @property
+    def pd_gains(self) -> tuple[float, float, float]:
+        """(k_v, k_p, k_d) of the PD baseline and the QP modes' fallback."""
+        return self.pd_kv, self.pd_kp, self.pd_kd
+
+    @property
+    def impedance_gains(self) -> tuple[float, float, float]:
+        """(k_v, k_p, k_d) of the "impedance" mode."""
+        return self.impedance_kv, self.impedance_kp, self.impedance_kd
 
     def replace(self, **changes) -> "ControllerConfig":
         return dataclasses.replace(self, **changes)

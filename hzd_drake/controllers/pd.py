@@ -25,7 +25,9 @@ def actual_output_rows(out) -> np.ndarray:
     return np.vstack(rows)
 
 
-def output_pd(state, A_joints: np.ndarray, config, u_max: np.ndarray) -> np.ndarray:
-    """u of the module docstring; ``state`` an ``outputs.OutputState``, ``A_joints`` (n_y × 2)."""
-    w = np.concatenate([config.pd_kv * state.y1, config.pd_kp * state.y2 + config.pd_kd * state.y2_dot])
+def output_pd(state, A_joints: np.ndarray, gains: tuple[float, float, float], u_max: np.ndarray) -> np.ndarray:
+    """u of the module docstring; ``state`` an ``outputs.OutputState``, ``A_joints`` (n_y × 2),
+    ``gains`` (k_v, k_p, k_d) (``ControllerConfig.pd_gains``, ``.impedance_gains``)."""
+    k_v, k_p, k_d = gains
+    w = np.concatenate([k_v * state.y1, k_p * state.y2 + k_d * state.y2_dot])
     return clamp(-A_joints.T @ w, u_max)

@@ -1,6 +1,11 @@
-"""The prosthesis controller of paper §IV–§V as a Drake system: one class, three modes —
+"""The prosthesis controller of paper §IV–§V as a Drake system: one class, the paper's three modes —
 "sensor" (ID-CLF-QP with the load cell and insole, eq. (ID-CLF-QP+Ff+Fg)), "no-sensor" (the same
-QP, GRFs from the holonomic constraints) and "pd" (PD on the same outputs).
+QP, GRFs from the holonomic constraints) and "pd" (PD on the same outputs) — and a fourth that is
+not the paper's: "impedance", the gait's own torque at the tick's phase plus a stiffer PD on the
+same outputs (``impedance_*`` gains). It needs the gait's nodes and uses no force sensor. It is
+here because it is the device law that walks the simulated wearer: with the thigh IMU's phase
+both subjects walk without a handrail where the paper's three fall (docs/findings.md §6,
+session 18).
 
 :class:`ProsthesisControl` is the tick as a plain function of the sensor vectors (fast to call
 directly: tests, fuzzing, benchmarks); :class:`ProsthesisController` is the ``LeafSystem``
@@ -43,7 +48,8 @@ from hzd_drake.controllers.subsystem import ContactSet
 from hzd_drake.model import Model
 from hzd_drake.outputs import output_names
 
-CONTROLLER_MODES = ("sensor", "no-sensor", "pd")
+CONTROLLER_MODES = ("sensor", "no-sensor", "pd", "impedance")
+QP_MODES = ("sensor", "no-sensor")
 STOP_MARGIN_RAD = 0.01
 """A joint this close to a URDF position limit is on its stop (the stuck-encoder watchdog)."""
 
@@ -79,7 +85,7 @@ class DomainController:
         self.joints = [model.index(n) for n in ("theta_pk", "theta_pa")]
         self.A_joints = actual_output_rows(self.outputs)[:, self.joints]
         self.contacts = ContactSet(model, prosthesis_contacts(domain))
-        self.qp = None if mode == "pd" else IdClfQp(
+        self.qp = None if mode not in QP_MODES else IdClfQp(
             model.num_positions, model.actuation_matrix(), u_max, self.contacts, mode, config,
             persistent=persistent, solver=solver)
         self.feedforward = None  # TorqueByPhase of the gait, when it has nodes (ProsthesisControl)
@@ -97,13 +103,15 @@ class ProsthesisControl:
                  solver: str | None = None):
         if mode not in CONTROLLER_MODES:
             raise ValueError(f"unknown controller mode {mode!r}; modes: {CONTROLLER_MODES}")
+        if mode == "impedance" and not hasattr(gait, "domains"):
+            raise ValueError("the impedance mode needs a gait with node trajectories (an optimized gait file)")
         self.model, self.mode = model, mode
         self.config = load_config() if config is None else config
         self.u_max = model.effort_limits()
         self.limits = SensorLimits(self.config)
         self.domains = [DomainController(model, gait, d, mode, self.config, self.u_max, persistent, solver)
                         for d in ports.DOMAIN_NAMES]
-        if mode != "pd" and hasattr(gait, "domains"):  # node trajectories: the fallback's feedforward
+        if mode != "pd" and hasattr(gait, "domains"):  # node trajectories: the feedforward
             full = Model(model.subject)
             for d in self.domains:
                 d.feedforward = TorqueByPhase.of(node_signals(full, model, gait, d.name), d.outputs)
@@ -168,22 +176,24 @@ class ProsthesisControl:
             return Status.BAD_OUTPUT, damping_torque(self.config, encoders, self.u_max), np.nan
         value = d.clf.V(xi)
 
-        def pd():  # the PD law (only computed when used)
-            return output_pd(s, d.A_joints, self.config, self.u_max)
+        def pd(gains=self.config.pd_gains):  # the PD law (only computed when used)
+            return output_pd(s, d.A_joints, gains, self.u_max)
 
-        def fallback():  # the QP modes' fallback: the gait's torque at the phase plus PD
-            return pd() if d.feedforward is None else clamp(d.feedforward(s.tau) + pd(), self.u_max)
+        def feedforward_pd(gains=self.config.pd_gains):  # the gait's torque at the phase plus PD
+            return pd(gains) if d.feedforward is None else clamp(d.feedforward(s.tau) + pd(gains), self.u_max)
 
+        if self.mode == "impedance":
+            return Status.OK, feedforward_pd(self.config.impedance_gains), value
         if d.qp is None:
             return Status.OK, pd(), value
         if self.mode == "sensor" and not self.limits.forces_ok(load_cell, insole):
-            return Status.BAD_FORCE, fallback(), value
+            return Status.BAD_FORCE, feedforward_pd(), value
         terms = d.contacts.terms(self.model, q, v)
         solution = d.qp.solve(terms, s, d.clf, d.nu_pd(s, self.config), np.asarray(load_cell, float),
                               np.asarray(insole, float))
         self.last = (s, solution, terms)
         if not solution.success:
-            return Status.QP_FAILED, fallback(), value
+            return Status.QP_FAILED, feedforward_pd(), value
         return Status.OK, solution.u, value
 
 
