@@ -14,6 +14,10 @@ from pathlib import Path
 from hzd_drake.anthropometrics import SOURCES
 from hzd_drake.subject import SEXES, Subject, SubjectError, reference_subject
 
+CONTROLLER_MODES = ("sensor", "no-sensor", "pd", "impedance")
+"""``controllers.prosthesis_controller.CONTROLLER_MODES``, spelled out so that the parser does not
+import Drake (a test keeps the two equal)."""
+
 
 class CliError(Exception):
     """A user error: printed without a traceback, exit status 2."""
@@ -190,7 +194,8 @@ def cmd_experiment(args) -> None:
     condition = condition_label(**diagnostics)
     print(f"[{time.perf_counter() - start:5.1f} s] experiment: {cycles} analysed step cycle(s) per run"
           + (f"; DIAGNOSTIC: {condition}" if condition else "") + _config_note(args), flush=True)
-    experiment = run_experiment(out, cycles=cycles, progress=lambda line: print(line, flush=True), **configs,
+    chosen = {"controllers": tuple(args.controller)} if args.controller else {}  # default: the paper's three
+    experiment = run_experiment(out, cycles=cycles, progress=lambda line: print(line, flush=True), **configs, **chosen,
                                 **diagnostics)
     tables = [str(p) for p in experiment.files if p.suffix in (".md", ".csv")]
     figures += [str(p) for p in experiment.files if str(p) not in tables]
@@ -549,7 +554,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--free-swing-springs", action="store_true",
                    help="leave an unloaded sole's ground spring free (default: held at rest, as the gait NLP holds it)")
     p = command("simulate", cmd_simulate, "closed-loop walking of one subject and controller")
-    p.add_argument("--controller", choices=("sensor", "no-sensor", "pd"), default="sensor")
+    p.add_argument("--controller", choices=CONTROLLER_MODES, default="sensor",
+                   help="the paper's sensor, no-sensor or pd, or impedance (not the paper's: the gait's torque plus PD)")
     p.add_argument("--steps", type=_positive_int, default=8, help="step cycles to walk")
     p.add_argument("--gait", help="gait file (default: the shipped gait of --subject)")
     p.add_argument("--hardware-stub", action="store_true", help="run the controller over LCM")
@@ -571,6 +577,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--cycles", type=_positive_int, help="analysed step cycles per run (default 8, the paper's; --quick: 1)")
     p.add_argument("--quick", action="store_true", help="1 analysed step cycle per run unless --cycles (a smoke test)")
+    p.add_argument("--controller", action="append", choices=CONTROLLER_MODES,
+                   help="a controller to run (repeatable; default: the paper's three)")
     _add_diagnostic_arguments(p)
     _add_config_arguments(p)
     p = command("robustness", cmd_robustness, "the fault campaign: faults x controllers x subjects", subject=False)
@@ -578,8 +586,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cycles", type=_positive_int, help="analysed step cycles per run (default 8; --quick: 1)")
     p.add_argument("--fault", action="append", type=_fault, metavar="NAME[=VALUE]",
                    help="a fault to run (repeatable; default: every fault at its documented level)")
-    p.add_argument("--controller", action="append", choices=("sensor", "no-sensor", "pd"),
-                   help="a controller to run (repeatable; default: all three)")
+    p.add_argument("--controller", action="append", choices=CONTROLLER_MODES,
+                   help="a controller to run (repeatable; default: the paper's three)")
     p.add_argument("--subject", action="append", type=int, choices=(1, 2),
                    help="a reference subject to run (repeatable; default: both)")
     p.add_argument("--quick", action="store_true",

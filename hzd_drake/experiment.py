@@ -30,7 +30,9 @@ from hzd_drake.gait import load_shipped_gait
 from hzd_drake.subject import REFERENCE_SUBJECTS
 
 CONTROLLERS = ("sensor", "no-sensor", "pd")
-LABELS = {"sensor": "Sensor", "no-sensor": "No Sensor", "pd": "PD Control"}
+"""The paper's three, the experiment's default."""
+LABELS = {"sensor": "Sensor", "no-sensor": "No Sensor", "pd": "PD Control", "impedance": "Impedance (not the paper's)"}
+"""Every controller mode's name in tables and figures, in their row order."""
 PAPER_SENSOR_RMSE = {1: (0.0228, 0.0179), 2: (0.0230, 0.0150)}
 """Paper Table I, "Sensor" row (AMPRO3 hardware): subject → (knee, ankle) RMSE in rad."""
 MARGIN_PERIODS = 0.3
@@ -244,12 +246,15 @@ def table_markdown(cases: list[CaseResult]) -> str:
     subjects = sorted({c.subject for c in cases})
     by = {(c.subject, c.controller): c for c in cases}
     head = [f"Knee RMSE (rad), subject {s}" for s in subjects] + [f"Ankle RMSE (rad), subject {s}" for s in subjects]
-    lines = ["# Table I: tracking RMSE of 3 controllers for 2 subjects (simulation, paper §V)", ""]
+    controllers = [c for c in LABELS if any(k[1] == c for k in by)]
+    count = lambda n, noun: f"{n} {noun}" + ("s" if n != 1 else "")
+    lines = [f"# Table I: tracking RMSE of {count(len(controllers), 'controller')} for {count(len(subjects), 'subject')} "
+             "(simulation, paper §V)", ""]
     conditions = sorted({c.condition for c in cases if c.condition})
     if conditions:
         lines += [f"**Diagnostic runs, not the paper's experiment:** {'; '.join(conditions)}.", ""]
     lines += ["| controller | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
-    for controller in [c for c in CONTROLLERS if any(k[1] == c for k in by)]:
+    for controller in controllers:
         runs = [by.get((s, controller)) for s in subjects]
         cells = [_cell(r.knee_rmse_rad, r) if r else "" for r in runs] + [_cell(r.ankle_rmse_rad, r) if r else "" for r in runs]
         lines.append(f"| {LABELS[controller]} | " + " | ".join(cells) + " |")
@@ -281,7 +286,7 @@ def table_csv(cases: list[CaseResult]) -> str:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, ["controller", "condition", *fields], lineterminator="\n")
     writer.writeheader()
-    for controller in [c for c in CONTROLLERS if any(k[1] == c for k in by)]:
+    for controller in [c for c in LABELS if any(k[1] == c for k in by)]:
         row = {"controller": controller,
                "condition": "; ".join(sorted({c.condition or "paper" for c in cases if c.controller == controller}))}
         for s in subjects:

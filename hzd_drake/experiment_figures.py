@@ -40,6 +40,12 @@ def _title(case: CaseResult, text: str) -> str:
     return f"{text}\n{note}" if note else text
 
 
+def _width(per_column: float, columns: int) -> float:
+    """A figure's width in inches: at least two columns' worth, so that a one-controller figure's
+    title and shared legend fit."""
+    return per_column * max(columns, 2)
+
+
 def _save(fig: Figure, out_dir: Path, stem: str, shared_legend: bool = False) -> list[Path]:
     """PNG and PDF; ``shared_legend``: one legend of all panels' labelled lines below them."""
     if shared_legend:
@@ -68,7 +74,7 @@ def _limits(ax, axis: str, values: np.ndarray, bound: float) -> None:
 def plot_phase_portraits(cases: list[CaseResult], out_dir: str | os.PathLike) -> list[Path]:
     """Fig. 5: θ vs θ̇ of the prosthesis knee (top) and ankle (bottom) over each analysed cycle,
     actual against desired y^d; one column per controller, all of one subject."""
-    fig = Figure(figsize=(4.2 * len(cases), 7.5), dpi=120)
+    fig = Figure(figsize=(_width(4.2, len(cases)), 7.5), dpi=120)
     axes = fig.subplots(2, len(cases), squeeze=False)
     for column, case in enumerate(cases):
         for joint in (0, 1):
@@ -123,7 +129,7 @@ def plot_forces(cases: list[CaseResult], out_dir: str | os.PathLike) -> list[Pat
     """Fig. 6a: the vertical force, pitch moment and horizontal force over one step (the first
     shown cycle): the load-cell signal F_f the prosthesis measures (``ports.LOAD_CELL``) and the
     ground force on the prosthesis foot; one column per case (the "sensor" runs)."""
-    fig = Figure(figsize=(5.5 * len(cases), 7.5), dpi=120)
+    fig = Figure(figsize=(_width(5.5, len(cases)), 7.5), dpi=120)
     axes = fig.subplots(3, len(cases), squeeze=False, sharex="col")
     for column, case in enumerate(cases):
         for row, spec in enumerate(FORCE_ROWS):
@@ -215,7 +221,7 @@ def plot_stride_means(cases: list[CaseResult], out_dir: str | os.PathLike) -> li
     one column per controller, all of one subject."""
     data = hd.subject_data(cases[0].subject)
     human = human_prosthesis_angles(hd.fit_domains(data), STRIDE_GRID)
-    fig = Figure(figsize=(4.2 * len(cases), 7.0), dpi=120)
+    fig = Figure(figsize=(_width(4.2, len(cases)), 7.0), dpi=120)
     axes = fig.subplots(2, len(cases), squeeze=False, sharex=True)
     for column, case in enumerate(cases):
         for joint in (0, 1):

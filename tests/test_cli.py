@@ -116,6 +116,14 @@ class SimulateTest(unittest.TestCase):
         self.assertEqual(r.returncode, 0, r.stderr)
         self.assertNotIn("WARNING:drake", r.stderr)
 
+    def test_the_parser_offers_every_controller_mode_and_each_has_a_label(self):
+        from hzd_drake import cli
+        from hzd_drake.controllers.prosthesis_controller import CONTROLLER_MODES
+        from hzd_drake.experiment import LABELS
+
+        self.assertEqual(cli.CONTROLLER_MODES, CONTROLLER_MODES)
+        self.assertEqual(tuple(LABELS), CONTROLLER_MODES)
+
     def test_the_filter_drops_that_notice_only(self):
         import logging
 

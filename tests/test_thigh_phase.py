@@ -199,3 +199,15 @@ class ClosedLoop(unittest.TestCase):
             offsets += [followed[np.argmin(np.abs(followed - x))] - x for x in entered]
         self.assertGreaterEqual(len(offsets), 10)
         self.assertLess(np.abs(offsets).max(), 0.04, np.round(offsets, 3))
+
+    def test_the_impedance_device_walks_without_a_handrail(self):
+        """The "impedance" mode (the gait's torque plus PD; not the paper's) on the thigh phase,
+        shipped configs, no handrail: subject 1 walks two strides, tracking its knee and ankle
+        within the paper's hardware RMSE (0.0228 / 0.0179 rad; findings §6, session 18)."""
+        gait = load_shipped_gait(1)
+        walk = simulate(build_closed_loop(REFERENCE_SUBJECTS[1], gait, "impedance", thigh_phase=True),
+                        2 * gait.period)
+        self.assertFalse(walk.fell, walk.fall_reason)
+        self.assertGreaterEqual(walk.steps_completed, 1)
+        self.assertLess(walk.knee_rmse_rad, 0.0228)
+        self.assertLess(walk.ankle_rmse_rad, 0.0179)
