@@ -19,6 +19,11 @@ CONTROLLER_MODES = ("sensor", "no-sensor", "pd", "impedance")
 import Drake (a test keeps the two equal)."""
 
 
+WALKING_COMMAND = ("a device law that is not the paper's walks both subjects: "
+                   "hzd-drake experiment --controller impedance --thigh-phase")
+"""What the main job points to when every run falls (README, "A device law that walks")."""
+
+
 class CliError(Exception):
     """A user error: printed without a traceback, exit status 2."""
 
@@ -201,6 +206,8 @@ def cmd_experiment(args) -> None:
     figures += [str(p) for p in experiment.files if str(p) not in tables]
     lines += table_markdown(experiment.cases).splitlines()
     lines.append(f"wrote {len(files)} URDF files, {len(figures)} figures, {summary} and {', '.join(tables)} under {out}/")
+    if all(case.fell for case in experiment.cases) and "impedance" not in (args.controller or ()):
+        lines.append(f"every run fell (docs/findings.md §5–6 say why); {WALKING_COMMAND}")
     _print_result(args, {"files": files, "figures": figures, "subjects": str(summary), "tables": tables,
                          "table": experiment.rows(), **_config_sources(args), "condition": condition or "paper"}, lines)
 

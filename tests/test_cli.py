@@ -89,6 +89,9 @@ class ModelAndExperimentTest(unittest.TestCase):
                              sorted((s, c) for s in (1, 2) for c in ("sensor", "no-sensor", "pd")))
             self.assertIn("Table I", Path(tmp, "table_I.md").read_text())
             self.assertEqual([p.name for p in Path(tmp).iterdir() if p.name.startswith(".")], [])
+            # On the paper's conditions every run falls, and the job says where a walk is.
+            self.assertTrue(all(row["fell"] for row in result["table"]), result["table"])
+            self.assertIn("--controller impedance --thigh-phase", r.stdout)
 
 
 class OptimizeTest(unittest.TestCase):
