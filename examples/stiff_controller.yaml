@@ -37,9 +37,9 @@ pd_kp: 150.0
 pd_kd: 8.0
 pd_kv: 20.0
 # "impedance" mode (not the paper's; docs/findings.md §6, session 18): the gait's torque at the
-# phase plus this PD on the same outputs. Chosen from nine gain pairs on the thigh phase: with
-# 600/40 both subjects walk 11 and 16 strides without a handrail; 650/45 and 700/45 each fell one
-# subject after 6 strides. Estimate: stiffer than the baseline, as a stance knee needs.
+# phase plus this PD on the same outputs. Chosen from eleven gain pairs on the thigh phase: with
+# 600/40 subjects 1 and 2 walk 16 and 11 strides without a handrail; 650/45 and 700/45 each fell
+# one subject after 6. Stiffer than the baseline's, as the gaits' loaded stance knee needs.
 impedance_kp: 600.0
 impedance_kd: 40.0
 impedance_kv: 20.0

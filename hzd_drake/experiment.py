@@ -240,13 +240,19 @@ def _cell(value: float, case: CaseResult) -> str:
     return _rad(value) + (f" ({case.fall_note})" if case.fell else "")
 
 
+def _controllers(cases: list[CaseResult]) -> list[str]:
+    """The controllers that ran, in ``LABELS`` order: the rows of Table I."""
+    ran = {c.controller for c in cases}
+    return [c for c in LABELS if c in ran]
+
+
 def table_markdown(cases: list[CaseResult]) -> str:
     """Paper Table I (rows: controllers; columns: knee, ankle RMSE per subject) from the runs,
     the paper's hardware "Sensor" row for reference, then one line per run."""
     subjects = sorted({c.subject for c in cases})
     by = {(c.subject, c.controller): c for c in cases}
     head = [f"Knee RMSE (rad), subject {s}" for s in subjects] + [f"Ankle RMSE (rad), subject {s}" for s in subjects]
-    controllers = [c for c in LABELS if any(k[1] == c for k in by)]
+    controllers = _controllers(cases)
     count = lambda n, noun: f"{n} {noun}" + ("s" if n != 1 else "")
     lines = [f"# Table I: tracking RMSE of {count(len(controllers), 'controller')} for {count(len(subjects), 'subject')} "
              "(simulation, paper §V)", ""]
@@ -286,7 +292,7 @@ def table_csv(cases: list[CaseResult]) -> str:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, ["controller", "condition", *fields], lineterminator="\n")
     writer.writeheader()
-    for controller in [c for c in LABELS if any(k[1] == c for k in by)]:
+    for controller in _controllers(cases):
         row = {"controller": controller,
                "condition": "; ".join(sorted({c.condition or "paper" for c in cases if c.controller == controller}))}
         for s in subjects:
