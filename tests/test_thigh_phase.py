@@ -211,3 +211,14 @@ class ClosedLoop(unittest.TestCase):
         self.assertGreaterEqual(walk.steps_completed, 1)
         self.assertLess(walk.knee_rmse_rad, 0.0228)
         self.assertLess(walk.ankle_rmse_rad, 0.0179)
+
+    def test_the_impedance_device_walks_through_the_hardware_stub(self):
+        """The same walk with the controller behind LCM and the hardware safety layer (watchdog,
+        clamp, slew limit): no fall in two strides, the knee and ankle within 0.05 rad RMSE
+        (9 steps: 0.043 / 0.027 rad, findings §6, session 18)."""
+        gait = load_shipped_gait(1)
+        loop = build_closed_loop(REFERENCE_SUBJECTS[1], gait, "impedance", thigh_phase=True, hardware_stub=True)
+        walk = simulate(loop, 2 * gait.period)
+        self.assertFalse(walk.fell, walk.fall_reason)
+        self.assertGreaterEqual(walk.steps_completed, 1)
+        self.assertLess(max(walk.knee_rmse_rad, walk.ankle_rmse_rad), 0.05)
