@@ -46,7 +46,9 @@ N = 2K + 1 Hermite–Simpson nodes per domain, K = options.intervals; node k at 
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -230,23 +232,25 @@ class Gait:
     @property
     def period(self) -> float:
         """The stride time: the sum of the domain durations."""
-        return float(sum(d.duration for d in self.domains.values()))
+        return self._timeline.period
 
     @property
     def stride_length(self) -> float:
         """Forward progression q_x over one cycle (the periodicity constraint leaves it free)."""
-        first, last = self.domains[self.cycle[0]], self.domains[self.cycle[-1]]
-        x = self.coordinates.index("q_x")
-        return float(last.q[-1, x] - first.q[0, x])
+        return self._timeline.stride_length
+
+    @functools.cached_property
+    def _timeline(self) -> _Timeline:
+        return _Timeline(self)
 
     def _locate(self, t: float) -> tuple[DomainTrajectory, float, int]:
         """(domain, time since its entry, whole cycles before t) of time t."""
         if not math.isfinite(t):
             raise ValueError(f"time must be finite, got {t}")
-        cycles = math.floor(t / self.period)
-        within = t - cycles * self.period
-        starts = [d.start for d in self.domains.values()]
-        domain = list(self.domains.values())[max(int(np.searchsorted(starts, within, side="right")) - 1, 0)]
+        line = self._timeline
+        cycles = math.floor(t / line.period)
+        within = t - cycles * line.period
+        domain = line.domains[max(bisect.bisect_right(line.starts, within) - 1, 0)]
         return domain, min(max(within - domain.start, 0.0), domain.duration), cycles
 
     def domain_at(self, t: float) -> str:
@@ -262,13 +266,15 @@ class Gait:
         reproduces the scheme's own cubic (whose midpoint condition is the Hermite midpoint);
         u is linear."""
         d, tau, cycles = self._locate(t)
-        k = min(max(int(np.searchsorted(d.t, tau, side="right")) - 1, 0), len(d.t) - 2)
-        h = d.t[k + 1] - d.t[k]
-        s = (tau - d.t[k]) / h
+        line = self._timeline
+        times = line.node_times[d.name]
+        k = min(max(bisect.bisect_right(times, tau) - 1, 0), len(times) - 2)
+        h = times[k + 1] - times[k]
+        s = (tau - times[k]) / h
         q = _hermite(d.q[k], d.q[k + 1], d.v[k], d.v[k + 1], h, s)
         v = _hermite(d.v[k], d.v[k + 1], d.a[k], d.a[k + 1], h, s)
         u = (1.0 - s) * d.u[k] + s * d.u[k + 1]
-        q[self.coordinates.index("q_x")] += cycles * self.stride_length
+        q[line.x] += cycles * line.stride_length
         return q, v, u, d.name
 
     # -- from a solved program -------------------------------------------------------------------
@@ -401,6 +407,21 @@ class Gait:
         if subject is not None:
             _check_subject(gait, subject, path)
         return gait
+
+
+class _Timeline:
+    """A gait's cycle as lookup tables for ``Gait.sample``, built once: it runs at every tick of
+    the simulated wearer (1 kHz), where rebuilding them cost a third of its time. A gait is not
+    modified after it is built (``dataclasses.replace`` makes a new one, with new tables)."""
+
+    def __init__(self, gait: Gait):
+        self.domains = list(gait.domains.values())
+        self.starts = [d.start for d in self.domains]
+        self.node_times = {d.name: d.t.tolist() for d in self.domains}
+        self.period = float(sum(d.duration for d in self.domains))
+        self.x = gait.coordinates.index("q_x")
+        first, last = self.domains[0], self.domains[-1]
+        self.stride_length = float(last.q[-1, self.x] - first.q[0, self.x])
 
 
 def _hermite(x0, x1, d0, d1, h, s):

@@ -71,7 +71,10 @@ class ContactForces(LeafSystem):
         if sorted(self._point.values()) != list(range(len(CONTACT_POINTS))):
             raise ValueError(f"the soles' collision geometries are not exactly {CONTACT_POINTS}")
         self._results = self.DeclareAbstractInputPort("contact_results", AbstractValue.Make(ContactResults()))
-        self.DeclareVectorOutputPort(CONTACT_FORCES, 2 * len(CONTACT_POINTS), self._calc)
+        # Only the results as prerequisite: by default the time's advance would drop the cached
+        # value, and it was computed twice a step (the logger's and the true tracker's).
+        self.DeclareVectorOutputPort(CONTACT_FORCES, 2 * len(CONTACT_POINTS), self._calc,
+                                     {self.input_port_ticket(self._results.get_index())})
 
     def _calc(self, context, output):
         results = self._results.Eval(context)
@@ -79,11 +82,12 @@ class ContactForces(LeafSystem):
         for i in range(results.num_point_pair_contacts()):
             info = results.point_pair_contact_info(i)
             pair = info.point_pair()
-            f = info.contact_force()[[0, 2]]  # on body B
-            if pair.id_B in self._point:
-                forces[self._point[pair.id_B]] += f
-            elif pair.id_A in self._point:
-                forces[self._point[pair.id_A]] -= f
+            f = info.contact_force()[::2]  # (f_x, f_z) on body B
+            row = self._point.get(pair.id_B)
+            if row is not None:
+                forces[row] += f
+            elif (row := self._point.get(pair.id_A)) is not None:
+                forces[row] -= f
         output.SetFromVector(forces.ravel())
 
 

@@ -205,6 +205,17 @@ class SampleTest(GaitTestCase):
         self.assertEqual(domain, "rhs")
         np.testing.assert_allclose(q[x], gait.domains["rhs"].q[0, x] + gait.stride_length, atol=1e-12)
 
+    def test_a_replaced_gait_samples_its_own_domains(self):
+        """``sample``'s tables are built once per gait: a copy with other domains has its own."""
+        self.gait.sample(0.0)  # the original's tables exist
+        last = self.gait.domains["lhl"]
+        longer = replace(self.gait, domains={**self.gait.domains, "lhl": replace(
+            last, duration=2 * last.duration, t=2 * last.t, q=last.q + 1.0)})
+        self.assertAlmostEqual(longer.period, self.gait.period + last.duration)
+        self.assertEqual(longer.domain_at(self.gait.period + 1e-9), "lhl")
+        self.assertEqual(self.gait.domain_at(self.gait.period + 1e-9), "rhs")
+        np.testing.assert_allclose(longer.sample(last.start + 2 * last.t[1])[0], last.q[1] + 1.0, atol=1e-12)
+
     def test_domain_at_follows_the_durations(self):
         for name, d in self.gait.domains.items():
             self.assertEqual(self.gait.domain_at(d.start + 0.5 * d.duration), name)

@@ -28,6 +28,7 @@ wearer's timing exactly, against which the paper's controllers can be measured.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,8 +86,8 @@ class JointTracking:
     def __init__(self, model: Model, gait, actuators: tuple[str, ...]):
         names = model.actuator_names()
         self.u_max = model.effort_limits()[[names.index(a) for a in actuators]]
-        self.u_columns = [gait.actuators.index(a) for a in actuators]
-        self.joints = [model.plant.GetJointByName(a).position_start() for a in actuators]
+        self.u_columns = np.array([gait.actuators.index(a) for a in actuators])
+        self.joints = np.array([model.plant.GetJointByName(a).position_start() for a in actuators])
 
     def torque(self, q, v, q_d, v_d, u_d, k_p: float, k_d: float) -> np.ndarray:
         j = self.joints
@@ -113,12 +114,12 @@ class ImpedanceHumanControl:
     def tick(self, x, tau: float):
         c = self.config
         x = np.asarray(x, float).reshape(-1)
-        if not (x.size == 2 * self.nq and np.all(np.isfinite(x)) and np.isfinite(tau)
-                and np.all(np.abs(x[self.nq:]) <= c.max_abs_velocity)):
+        if not (x.size == 2 * self.nq and np.isfinite(x).all() and math.isfinite(tau)
+                and (np.abs(x[self.nq:]) <= c.max_abs_velocity).all()):
             return np.zeros(len(HUMAN_ACTUATORS)), HumanStatus.BAD_INPUT, tau + self.period if np.isfinite(tau) else 0.0
         q, v = x[:self.nq], x[self.nq:]
         q_d, v_d, u_d, domain, x_d = self.reference.at(tau)
-        rate = float(np.clip(1.0 + c.clock_gain * (q[self.x] - x_d), *c.rate_bounds))
+        rate = float(min(max(1.0 + c.clock_gain * (q[self.x] - x_d), c.rate_bounds[0]), c.rate_bounds[1]))
         v_d = rate * v_d
         u_ff = u_d[self.tracking.u_columns]
         u = self.tracking.torque(q, v, q_d, v_d, u_d, c.k_p, c.k_d)
@@ -129,7 +130,7 @@ class ImpedanceHumanControl:
         if domain in ("lts", "lhl"):
             u[self.ankle] += c.push_off * deficit * u_ff[self.ankle]
         clipped = clamp(u, self.u_max)
-        status = HumanStatus.EXACT if np.array_equal(clipped, u) else HumanStatus.CONSTRAINED
+        status = HumanStatus.EXACT if (clipped == u).all() else HumanStatus.CONSTRAINED
         return clipped, status, tau + rate * self.period
 
 
