@@ -299,11 +299,14 @@ class _SampledSensor(LeafSystem):
             self.DeclareAbstractInputPort("reaction_forces", AbstractValue.Make([SpatialForce()]))
             if reactions else None
         )
-        self.DeclareDiscreteState(num_state)
+        self._declare_reading(port_name, size, self.DeclareDiscreteState(num_state))
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
-        self.DeclareVectorOutputPort(port_name, size, self._output, {self.xd_ticket()})
         self.DeclareVectorOutputPort("truth", size, lambda c, out: out.SetFromVector(self.truth(c)))
+
+    def _declare_reading(self, port_name: str, size: int, state) -> None:
+        """The reading port: here the sample itself (a state output port, read in C++)."""
+        self.DeclareStateOutputPort(port_name, state)
 
     def _plant_context(self, context):
         self.model.plant.SetPositionsAndVelocities(self._scratch, self._state_port.Eval(context))
@@ -324,12 +327,6 @@ class _SampledSensor(LeafSystem):
 
     def _first_sample(self, context) -> np.ndarray:
         return self._sample(context, context.get_discrete_state_vector().CopyToVector())
-
-    def _output(self, context, output):
-        output.SetFromVector(self._reading(context.get_discrete_state_vector().CopyToVector()))
-
-    def _reading(self, x: np.ndarray) -> np.ndarray:
-        return x
 
     def truth(self, context) -> np.ndarray:
         raise NotImplementedError
@@ -421,5 +418,8 @@ class Insole(_SampledSensor):
     def _first_sample(self, context):
         return np.tile(self._scan(context), self.scans)
 
-    def _reading(self, x):
-        return x.reshape(self.scans, 2).mean(axis=0)
+    def _declare_reading(self, port_name, size, state):
+        self.DeclareVectorOutputPort(port_name, size, self._reading, {self.xd_ticket()})
+
+    def _reading(self, context, output):
+        output.SetFromVector(context.get_discrete_state_vector().get_value().reshape(self.scans, 2).mean(axis=0))

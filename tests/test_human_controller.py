@@ -148,7 +148,7 @@ class System(Fixture):
                             ("true_domain_time", [entry]), (ports.PROSTHESIS_TORQUE, [-20.0, 20.0])):
             system.GetInputPort(name).FixValue(sub, value)
         state = system.EvalUniquePeriodicDiscreteUpdate(sub)
-        sub.SetDiscreteState(state.get_vector().CopyToVector())
+        sub.get_mutable_discrete_state().SetFrom(state)
         expected = self.control.tick(np.concatenate([q, v]), lhs, -entry, [-20.0, 20.0])
         np.testing.assert_allclose(system.GetOutputPort(ports.HUMAN_TORQUE).Eval(sub), expected.torque)
         self.assertEqual(system.GetOutputPort("human_status").Eval(sub)[0], float(expected.status))

@@ -38,7 +38,7 @@ from enum import IntEnum
 
 import numpy as np
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
-from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
+from pydrake.systems.framework import EventStatus, LeafSystem
 from scipy.interpolate import CubicHermiteSpline
 
 from hzd_drake import ports
@@ -292,13 +292,21 @@ class HumanControl:
         return clamp(-self.config.damping * rates, self.u_max)
 
 
-def declare_state_outputs(system: LeafSystem, state_index, outputs: dict[str, slice]) -> None:
-    """Declare on ``system`` one vector output port per name, each a slice of its discrete state
-    group ``state_index`` (the held result of the last tick)."""
-    for name, rows in outputs.items():
-        def output(context, out: BasicVector, rows=rows):
-            out.SetFromVector(context.get_discrete_state(state_index).get_value()[rows])
-        system.DeclareVectorOutputPort(name, rows.stop - rows.start, output, {system.xd_ticket()})
+def declare_state_outputs(system: LeafSystem, sizes: dict[str, int]) -> list:
+    """Declare on ``system`` one discrete state group per name, holding the last tick's result,
+    and an output port of that name on it (a state output port: read in C++, with no Python call
+    per read). Returns the groups' indices."""
+    groups = []
+    for name, size in sizes.items():
+        groups.append(system.DeclareDiscreteState(size))
+        system.DeclareStateOutputPort(name, groups[-1])
+    return groups
+
+
+def set_state_outputs(discrete_state, groups: list, values) -> None:
+    """Write one tick's result into the groups of :func:`declare_state_outputs`, in order."""
+    for group, value in zip(groups, values):
+        discrete_state.get_mutable_vector(group).SetFromVector(np.atleast_1d(value))
 
 
 class HumanController(LeafSystem):
@@ -318,14 +326,11 @@ class HumanController(LeafSystem):
         self._inputs = [self.DeclareVectorInputPort(name, size) for name, size in (
             (ports.STATE, nx), ("true_domain", 1), ("true_domain_time", 1),
             (ports.PROSTHESIS_TORQUE, ports.PROSTHESIS_TORQUE_SIZE))]
-        self._state = self.DeclareDiscreteState(ports.HUMAN_TORQUE_SIZE + 1)
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, 0.0, self._update)
-        n = ports.HUMAN_TORQUE_SIZE
-        declare_state_outputs(self, self._state, {ports.HUMAN_TORQUE: slice(0, n), "human_status": slice(n, n + 1)})
+        self._groups = declare_state_outputs(self, {ports.HUMAN_TORQUE: ports.HUMAN_TORQUE_SIZE, "human_status": 1})
 
     def _update(self, context, discrete_state):
         x, domain, entry, u_p = (port.Eval(context) for port in self._inputs)
         command = self.control.tick(x, domain, context.get_time() - float(entry[0]), u_p)
-        discrete_state.get_mutable_vector(self._state).SetFromVector(
-            np.concatenate([command.torque, [float(command.status)]]))
+        set_state_outputs(discrete_state, self._groups, (command.torque, float(command.status)))
         return EventStatus.Succeeded()

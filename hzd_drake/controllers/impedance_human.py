@@ -35,7 +35,7 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem
 
 from hzd_drake import ports
-from hzd_drake.controllers.human import HumanStatus, declare_state_outputs
+from hzd_drake.controllers.human import HumanStatus, declare_state_outputs, set_state_outputs
 from hzd_drake.controllers.safety import clamp
 from hzd_drake.domain_tracker import TRUE_DOMAIN
 from hzd_drake.model import HUMAN_ACTUATORS, PROSTHESIS_ACTUATORS, Model
@@ -145,17 +145,14 @@ class ImpedanceHuman(LeafSystem):
         super().__init__()
         self.control = ImpedanceHumanControl(model, gait, config)
         self._state_input = self.DeclareVectorInputPort(ports.STATE, 2 * model.num_positions)
-        n = ports.HUMAN_TORQUE_SIZE
-        self._state = self.DeclareDiscreteState(n + 2)  # torque, status, τ
         self.DeclarePeriodicDiscreteUpdateEvent(self.control.period, 0.0, self._update)
-        declare_state_outputs(self, self._state, {ports.HUMAN_TORQUE: slice(0, n), "human_status": slice(n, n + 1),
-                                                   GAIT_TIME: slice(n + 1, n + 2)})
+        self._groups = declare_state_outputs(self, {ports.HUMAN_TORQUE: ports.HUMAN_TORQUE_SIZE, "human_status": 1,
+                                                    GAIT_TIME: 1})
 
     def _update(self, context, discrete_state):
-        tau = context.get_discrete_state(self._state).get_value()[-1]
+        tau = context.get_discrete_state(self._groups[-1]).get_value()[0]
         torque, status, tau_next = self.control.tick(self._state_input.Eval(context), float(tau))
-        discrete_state.get_mutable_vector(self._state).SetFromVector(
-            np.concatenate([torque, [float(status), tau_next]]))
+        set_state_outputs(discrete_state, self._groups, (torque, float(status), tau_next))
         return EventStatus.Succeeded()
 
 
