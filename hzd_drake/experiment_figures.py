@@ -1,6 +1,6 @@
 """Figures of the experiment (paper §V), each as PNG and PDF (matplotlib ``Figure`` objects, no
 pyplot or GUI backend; PNG rendered by Agg; atomic writes): Fig. 5, phase portraits of the prosthesis knee and ankle over the analysed step cycles;
-Fig. 6a, the forces on the prosthesis over one step of the force-sensing controller; Fig. 6b,
+Fig. 6a, the ground forces on the prosthesis over one step of the force-sensing controller; Fig. 6b,
 the mean knee and ankle over the stride against the desired trajectory and the human data.
 
 A run that fell is drawn as far as it went, with "fell at t = …" in its panel titles; one that
@@ -115,20 +115,25 @@ def _cycle_colors(n: int):
 
 
 # -- Fig. 6a ---------------------------------------------------------------------------------------
+MEASURED, TRUTH = dict(color="tab:red", lw=1.4), dict(color="0.35", lw=1.1, ls="--")
 FORCE_ROWS = (
-    ("vertical force (N)", 1, r"load cell $F_{f,z}$: human on prosthesis, along the socket", 1,
-     r"$F_{g,z}$: ground on prosthesis foot (truth)"),
-    ("pitch moment (N·m)", 2, r"load cell $M_f$: human on prosthesis, about $-y$", None, None),
-    ("horizontal force (N)", 0, r"load cell $F_{f,x}$: human on prosthesis, socket frame", 0,
-     r"$F_{g,x}$: ground on prosthesis foot (truth)"),
+    ("vertical GRF (N)", (("insole", 0, r"insole $F_{g,z}$: measured", MEASURED),
+                          ("ground", 1, r"$F_{g,z}$: ground on the prosthesis foot (truth)", TRUTH))),
+    ("pitch moment (N·m)", (("insole", 1, r"insole $M_{g,y}$: measured", MEASURED),)),
+    ("horizontal GRF (N)", (("qp_ground_force_x", 0, r"$\bar\lambda_{g,x}$: the ID-CLF-QP's", MEASURED),
+                            ("ground", 0, r"$F_{g,x}$: ground on the prosthesis foot (truth)", TRUTH))),
 )
-"""Per row: y label, load-cell component, its label, ground-force component (rh + rt, truth), label."""
+"""Paper Fig. 6a's rows: y label and its curves (log, row, label, style). "insole" is the reading
+the controller gets (``ports.INSOLE``: F_g,z along the insole normal, M_g,y about its point);
+"qp_ground_force_x" the QP's horizontal ground force, which the insole does not measure (NaN
+where the tick solved no QP: none for the PD and impedance laws); "ground" the plant's contact
+forces on the prosthesis heel and toe, summed."""
 
 
 def plot_forces(cases: list[CaseResult], out_dir: str | os.PathLike) -> list[Path]:
-    """Fig. 6a: the vertical force, pitch moment and horizontal force over one step (the first
-    shown cycle): the load-cell signal F_f the prosthesis measures (``ports.LOAD_CELL``) and the
-    ground force on the prosthesis foot; one column per case (the "sensor" runs)."""
+    """Fig. 6a: the vertical GRF and pitch moment the insole measures and the QP's horizontal GRF
+    over one step (the first shown cycle), with the plant's ground force; one column per case
+    (the "sensor" runs)."""
     fig = Figure(figsize=(_width(5.5, len(cases)), 7.5), dpi=120)
     axes = fig.subplots(3, len(cases), squeeze=False, sharex="col")
     for column, case in enumerate(cases):
@@ -137,9 +142,45 @@ def plot_forces(cases: list[CaseResult], out_dir: str | os.PathLike) -> list[Pat
         axes[0, column].set_title(_title(case, f"subject {case.subject}, {LABELS[case.controller]} controller"),
                                   fontsize=9, pad=16)
         axes[-1, column].set_xlabel("time since the step's start, the prosthesis heel strike (s)")
-    fig.suptitle("Fig. 6a: forces on the prosthesis during one step (simulation): the load-cell signal the "
-                 f"force-sensing controller measures, and the ground force{_diagnostics(cases)}", fontsize=10)
+    fig.suptitle("Fig. 6a: ground forces on the prosthesis during one step (simulation): what the insole "
+                 f"measures, the QP's horizontal force, and the truth{_diagnostics(cases)}", fontsize=10)
     return _save(fig, Path(out_dir), "fig6a_forces_one_step")
+
+
+def _force_series(case: CaseResult, log: str) -> tuple[np.ndarray, np.ndarray]:
+    """(t, rows) of a ``FORCE_ROWS`` log; "ground" sums the heel's and toe's contact forces."""
+    if log != "ground":
+        return case.walk.logs[log]
+    t, forces = case.walk.logs["contact_forces"]
+    return t, np.array([sum(forces[2 * CONTACT_POINTS.index(p) + axis] for p in ("rh", "rt")) for axis in (0, 1)])
+
+
+def _force_panel(ax, case: CaseResult, spec, name: bool) -> None:
+    """One row of Fig. 6a. The axis spans each curve's 1st–99th percentile: a swinging toe that
+    scuffs the ground, or the fall, gives millisecond spikes of several kN that would flatten
+    the step; a curve cut off there says so in its label."""
+    label, curves = spec
+    cycle = shown_cycles(case)[0]
+    drawn = []
+    for log, row, curve_label, style in curves:
+        t, values = _force_series(case, log)
+        inside = (t >= cycle.start) & (t < cycle.end)
+        v = values[row, inside]
+        if np.isfinite(v).any():  # the PD and impedance laws have no λ̄_g,x
+            drawn.append((t[inside] - cycle.start, v, curve_label, style, np.nanpercentile(v, (1, 99))))
+    if drawn:
+        low, high = min(d[4][0] for d in drawn), max(d[4][1] for d in drawn)
+        pad = 0.08 * max(high - low, 1.0)
+        low, high = low - pad, high + pad
+        for t, v, curve_label, style, _ in drawn:
+            clipped = np.nanmin(v) < low or np.nanmax(v) > high
+            ax.plot(t, v, label=curve_label + (" (peaks cut off)" if clipped else ""), **style)
+        ax.set_ylim(low, high)
+    _shade_domains(ax, case, cycle, name)
+    ax.axhline(0.0, color="0.6", lw=0.6)
+    ax.set_ylabel(label)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
 
 
 def _diagnostics(cases: list[CaseResult]) -> str:
@@ -147,24 +188,6 @@ def _diagnostics(cases: list[CaseResult]) -> str:
     for the paper's experiment."""
     conditions = sorted({c.condition for c in cases if c.condition})
     return f"\ndiagnostic runs, not the paper's experiment:\n{'; '.join(conditions)}" if conditions else ""
-
-
-def _force_panel(ax, case: CaseResult, spec, name: bool) -> None:
-    label, cell_row, cell_label, ground_row, ground_label = spec
-    cycle = shown_cycles(case)[0]
-    t_cell, cell = case.walk.logs["load_cell"]
-    inside = (t_cell >= cycle.start) & (t_cell < cycle.end)
-    ax.plot(t_cell[inside] - cycle.start, cell[cell_row, inside], color="tab:red", lw=1.4, label=cell_label)
-    if ground_row is not None:
-        t_g, forces = case.walk.logs["contact_forces"]
-        foot = sum(forces[2 * CONTACT_POINTS.index(p) + ground_row] for p in ("rh", "rt"))
-        on = (t_g >= cycle.start) & (t_g < cycle.end)
-        ax.plot(t_g[on] - cycle.start, foot[on], color="0.35", lw=1.1, ls="--", label=ground_label)
-    _shade_domains(ax, case, cycle, name)
-    ax.axhline(0.0, color="0.6", lw=0.6)
-    ax.set_ylabel(label)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
 
 
 def _shade_domains(ax, case: CaseResult, cycle: Cycle, name: bool) -> None:

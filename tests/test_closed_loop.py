@@ -18,6 +18,8 @@ from hzd_drake.closed_loop import (
 )
 from hzd_drake.controllers.gait import human_data_gait
 from hzd_drake.controllers.human import HumanController
+from hzd_drake.controllers.prosthesis_controller import GROUND_FORCE_X
+from hzd_drake.controllers.safety import Status
 from hzd_drake.controllers.impedance_human import GAIT_TIME, ImpedanceHuman
 from hzd_drake.domain_dynamics import constraint_jacobian
 from hzd_drake.domain_tracker import TRUE_DOMAIN
@@ -56,10 +58,15 @@ class Runs(unittest.TestCase):
         loop = build_closed_loop(SUBJECT, GAIT, "sensor")
         result = simulate(loop, 0.3)
         self.assertEqual(set(result.logs), set(LOGGED))
+        solved = (result.logs["qp_status"][1][0] == Status.OK) & (result.logs["qp_status"][0] > 0)
         for name, (t, data) in result.logs.items():
             with self.subTest(name):
                 self.assertGreater(t.size, 100)
-                self.assertTrue(np.all(np.isfinite(data)))
+                if name == GROUND_FORCE_X:  # the QP's λ̄_g,x: there once a QP is solved, else NaN
+                    np.testing.assert_array_equal(np.isfinite(data[0]), solved)
+                    self.assertGreater(solved.mean(), 0.9)
+                else:
+                    self.assertTrue(np.all(np.isfinite(data)))
         torque = result.logs["human_torque"][1]
         self.assertTrue(np.all(np.abs(torque) <= loop.human.control.u_max[:, None]))
         self.assertGreater(np.abs(torque).max(), 1.0)  # the human controller acts

@@ -15,6 +15,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from hzd_drake import human_data as hd
 from hzd_drake import ports
 from hzd_drake.controllers import (
+    GROUND_FORCE_X,
     ContactSet,
     Memory,
     ProsthesisControl,
@@ -248,7 +249,8 @@ class DrakeSystemTest(unittest.TestCase):
             source = builder.AddSystem(ConstantVectorSource(np.asarray(value, float)))
             builder.Connect(source.get_output_port(), controller.GetInputPort(name))
         logger = LogVectorOutput(controller.GetOutputPort(ports.PROSTHESIS_TORQUE), builder, publish_period=0.001)
-        for name in ("qp_status", "clf_value", "fault_count"):
+        force_x = LogVectorOutput(controller.GetOutputPort(GROUND_FORCE_X), builder, publish_period=0.001)
+        for name in ("qp_status", "clf_value", "fault_count", GROUND_FORCE_X):
             self.assertEqual(controller.GetOutputPort(name).size(), 1)
         simulator = Simulator(builder.Build())
         simulator.AdvanceTo(0.05)
@@ -259,6 +261,8 @@ class DrakeSystemTest(unittest.TestCase):
         # Constant inputs: the same command every tick after the first (rhl's τ is state-based).
         direct = ProsthesisControl(MODEL, GAIT, "sensor", config).tick(0.0, encoders, imu, LOAD_CELL, insole_for("rhl"), index("rhl"))
         np.testing.assert_allclose(torque[:, -1], direct.torque, atol=1e-6)
+        self.assertTrue(np.isfinite(direct.ground_force_x))
+        self.assertAlmostEqual(force_x.FindLog(simulator.get_context()).data()[0, -1], direct.ground_force_x, delta=1e-6)
         # Piecewise constant: changes only at multiples of the period.
         changes = log.sample_times()[1:][np.any(np.diff(torque, axis=1) != 0, axis=0)]
         np.testing.assert_allclose(np.mod(changes + 1e-4, controller.period), 1e-4, atol=2e-3)
@@ -331,6 +335,28 @@ class OptimizedGaitTest(unittest.TestCase):
                         # turns that acceleration difference into torque.
                         bound = np.abs(n.joint_residual[k]) + 1.0 + AMPRO3.reflected_inertia_kgm2 * np.abs(dqdd)
                         self.assertTrue(np.all(error <= bound), (error, n.joint_residual[k], dqdd))
+
+    def test_the_qps_horizontal_ground_force_is_the_gaits(self):
+        """λ̄_g,x (paper Fig. 6a), which no sensor measures, on the gait's nodes: the gait's own
+        horizontal force on the prosthesis heel and toe, to within 3 % of its largest in the
+        domain plus 1 N — the device model folds the shoe sole into the foot, and the sole's
+        inertia is the rest (up to 5 N of 290 N, measured); zero in swing. A tick that falls
+        back, and the PD mode, have none."""
+        control = ProsthesisControl(MODEL, self.gait, "sensor", CONFIG.replace(k_ya=0.0))
+        for domain, n in self.nodes.items():
+            d = self.gait.domains[domain]
+            rows = [i for i, (point, axis) in enumerate(d.lambda_rows) if axis == "x" and point in ("rh", "rt")]
+            expected = d.lam[:, rows].sum(axis=1)
+            for k in range(len(n.t)):
+                command, *_ = self.tick(control, domain, k)
+                with self.subTest(domain=domain, node=k):
+                    self.assertLessEqual(abs(command.ground_force_x - expected[k]),
+                                         0.03 * np.abs(expected).max(initial=0.0) + 1.0)
+        encoders, imu, _, insole = self.nodes["rts"].sensors(0, MODEL)
+        lost = control.tick(0.0, encoders, imu, [np.nan] * 3, insole, index("rts"))
+        pd = ProsthesisControl(MODEL, self.gait, "pd").tick(0.0, encoders, imu, LOAD_CELL, insole, index("rts"))
+        self.assertEqual(lost.status, Status.BAD_FORCE)
+        self.assertTrue(np.isnan(lost.ground_force_x) and np.isnan(pd.ground_force_x))
 
     def test_without_its_qp_the_controller_gives_the_gaits_torque_plus_pd(self):
         """The QP modes' fallback (forces lost, or the QP failed) is the gait's torque at the

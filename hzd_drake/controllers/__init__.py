@@ -11,6 +11,7 @@ from hzd_drake.controllers.id_clf_qp import IdClfQp, QpData, QpSolution
 from hzd_drake.controllers.pd import output_pd
 from hzd_drake.controllers.prosthesis_controller import (
     CONTROLLER_MODES,
+    GROUND_FORCE_X,
     Command,
     Memory,
     ProsthesisControl,
@@ -20,7 +21,7 @@ from hzd_drake.controllers.safety import Status
 from hzd_drake.controllers.subsystem import ContactSet, socket_jacobian
 
 __all__ = [
-    "CONTROLLER_MODES", "Command", "ContactSet", "ControllerConfig", "Gait", "GaitLike", "IdClfQp", "Memory",
+    "CONTROLLER_MODES", "GROUND_FORCE_X", "Command", "ContactSet", "ControllerConfig", "Gait", "GaitLike", "IdClfQp", "Memory",
     "ProsthesisControl", "ProsthesisController", "QpData", "QpSolution", "ResClf", "Status", "controller_outputs",
     "human_data_gait", "load_config", "output_dynamics", "output_pd", "prosthesis_contacts", "sensor_vectors",
     "socket_jacobian", "surface_state", "tick_benchmark",

@@ -58,6 +58,7 @@ class QpSolution:
     u: np.ndarray
     lam: np.ndarray  # λ̄_free
     zeta: float
+    force_x: float  # λ̄_g,x: the x rows of λ̄_free summed, the horizontal ground force on the foot (N)
     data: QpData
     result: object  # the MathematicalProgramResult
     bindings: tuple  # (dynamics, CLF row, bounds)
@@ -97,6 +98,7 @@ class IdClfQp:
         self.nv, self.nu = num_velocities, B.shape[1]
         self.free_rows = np.arange(contacts.size) if mode == "no-sensor" else contacts.x_rows
         self.nl = self.free_rows.size
+        self._x_free = np.isin(self.free_rows, contacts.x_rows)  # the x rows among λ̄_free
         self.n = self.nv + self.nu + self.nl + 1
         self.u_slice = slice(self.nv, self.nv + self.nu)
         self.l_slice = slice(self.nv + self.nu, self.n - 1)
@@ -169,5 +171,6 @@ class IdClfQp:
         if not success:
             x = np.full(self.n, np.nan)
         self.x_prev = x if success else np.zeros(self.n)  # never warm-start from a failure
-        return QpSolution(success, x, x[: self.nv], x[self.u_slice], x[self.l_slice], float(x[-1]), data,
-                          result, (self.dynamics, self.clf, self.bounds))
+        lam = x[self.l_slice]
+        return QpSolution(success, x, x[: self.nv], x[self.u_slice], lam, float(x[-1]), float(np.sum(lam[self._x_free])),
+                          data, result, (self.dynamics, self.clf, self.bounds))

@@ -72,6 +72,7 @@ class Command:
     status: Status
     clf_value: float  # V(ξ) of the domain (NaN when the outputs could not be computed)
     memory: Memory
+    ground_force_x: float = float("nan")  # the QP's λ̄_g,x (N; paper Fig. 6a), NaN when no QP was solved
 
 
 class DomainController:
@@ -134,12 +135,14 @@ class ProsthesisControl:
         index = ports.domain_index(domain)
         entry = memory.entry_time if index == memory.domain else float(t)
         angles, still = self._watch(encoders, imu, memory)
+        self.last = None
         if 0 < self.config.stuck_encoder_ticks <= max(still):
             status, torque, value = Status.STUCK_ENCODER, damping_torque(self.config, encoders, self.u_max), np.nan
         else:
             status, torque, value = self._compute(float(t) - entry, encoders, imu, load_cell, insole, index)
         faults = memory.faults + (status != Status.OK)
-        return Command(clamp(torque, self.u_max), status, value, Memory(index, entry, faults, angles, still))
+        force_x = self.last[1].force_x if self.last is not None else float("nan")  # NaN if the QP failed
+        return Command(clamp(torque, self.u_max), status, value, Memory(index, entry, faults, angles, still), force_x)
 
     def _watch(self, encoders, imu, memory: Memory):
         """The stuck-encoder watchdog (``controller.yaml``): per joint, the ticks its angle has held
@@ -163,7 +166,6 @@ class ProsthesisControl:
 
     def _compute(self, t_in_domain, encoders, imu, load_cell, insole, index):
         """(status, torque, V) down the fallback ladder of ``safety``."""
-        self.last = None
         if not self.limits.state_ok(encoders, imu):
             return Status.BAD_STATE, damping_torque(self.config, encoders, self.u_max), np.nan
         if index < 0:
@@ -198,10 +200,12 @@ class ProsthesisControl:
 
 
 PHASE_DOMAIN, PHASE_ENTRY = "phase_domain", "phase_entry_time"
+GROUND_FORCE_X = "qp_ground_force_x"
 
 # Discrete state layout.
 _TORQUE, _STATUS, _CLF, _FAULTS, _DOMAIN, _ENTRY, _ANGLES, _STILL = slice(0, 2), 2, 3, 4, 5, 6, slice(7, 9), slice(9, 11)
-_STATE_SIZE = 11
+_FORCE_X = 11
+_STATE_SIZE = 12
 
 
 class ProsthesisController(LeafSystem):
@@ -211,7 +215,8 @@ class ProsthesisController(LeafSystem):
     Outputs: prosthesis_torque (2), qp_status (1, a ``safety.Status``), clf_value (1),
     fault_count (1), and the phase the last tick ran on: ``phase_domain`` (1, the domain index,
     −1 before the first tick or while unknown) and ``phase_entry_time`` (1, s, when that domain
-    was entered: the time-based τ runs from it). ``period`` defaults to 1 / config.rate_hz.
+    was entered: the time-based τ runs from it); ``qp_ground_force_x`` (1, N, the QP's λ̄_g,x,
+    NaN when the tick solved no QP). ``period`` defaults to 1 / config.rate_hz.
     """
 
     def __init__(self, model, gait, mode: str = "sensor", config=None, period: float | None = None, **kw):
@@ -225,12 +230,12 @@ class ProsthesisController(LeafSystem):
             (ports.ENCODERS, ports.ENCODERS_SIZE), (ports.IMU, ports.IMU_SIZE),
             (ports.LOAD_CELL, ports.LOAD_CELL_SIZE), (ports.INSOLE, ports.INSOLE_SIZE), (ports.DOMAIN, 1))]
         initial = np.zeros(_STATE_SIZE)
-        initial[_DOMAIN], initial[_ANGLES] = -1.0, np.nan
+        initial[_DOMAIN], initial[_ANGLES], initial[_FORCE_X] = -1.0, np.nan, np.nan
         self._state = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicDiscreteUpdateEvent(period, 0.0, self._update)
         for name, size, rows in ((ports.PROSTHESIS_TORQUE, ports.PROSTHESIS_TORQUE_SIZE, _TORQUE),
                                  ("qp_status", 1, _STATUS), ("clf_value", 1, _CLF), ("fault_count", 1, _FAULTS),
-                                 (PHASE_DOMAIN, 1, _DOMAIN), (PHASE_ENTRY, 1, _ENTRY)):
+                                 (PHASE_DOMAIN, 1, _DOMAIN), (PHASE_ENTRY, 1, _ENTRY), (GROUND_FORCE_X, 1, _FORCE_X)):
             self.DeclareVectorOutputPort(name, size, self._reader(rows), {self.xd_ticket()})
 
     def _reader(self, rows):
@@ -249,5 +254,6 @@ class ProsthesisController(LeafSystem):
         new[_STATUS], new[_CLF] = float(command.status), command.clf_value
         new[_FAULTS], new[_DOMAIN], new[_ENTRY] = command.memory.faults, command.memory.domain, command.memory.entry_time
         new[_ANGLES], new[_STILL] = command.memory.angles, command.memory.still
+        new[_FORCE_X] = command.ground_force_x
         discrete_state.get_mutable_vector(self._state).SetFromVector(new)
         return EventStatus.Succeeded()
