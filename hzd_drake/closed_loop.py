@@ -1,6 +1,7 @@
 """Closed-loop walking in simulation (DESIGN §1, right branch): the simulated station (plant on
 compliant ground, sensors, domain trackers) + the prosthesis controller of §IV (mode "sensor",
-"no-sensor" or "pd") on the station's prosthesis ports + the human controller
+"no-sensor" or "pd", or the "impedance" law that is not the paper's) on the station's prosthesis
+ports + the human controller
 (``controllers.human``) on the truth ports, optionally drawn in Meshcat; logs of the state,
 both torques, both domain estimates and the controller statuses; fall detection; a result with
 steps, fall, realtime factor and the prosthesis's tracking RMSE (paper Table I).
