@@ -115,12 +115,12 @@ def _cycle_colors(n: int):
 
 
 # -- Fig. 6a ---------------------------------------------------------------------------------------
-MEASURED, TRUTH = dict(color="tab:red", lw=1.4), dict(color="0.35", lw=1.1, ls="--")
+DEVICE, TRUTH = dict(color="tab:red", lw=1.4), dict(color="0.35", lw=1.1, ls="--")
 FORCE_ROWS = (
-    ("vertical GRF (N)", (("insole", 0, r"insole $F_{g,z}$: measured", MEASURED),
+    ("vertical GRF (N)", (("insole", 0, r"insole $F_{g,z}$: measured", DEVICE),
                           ("ground", 1, r"$F_{g,z}$: ground on the prosthesis foot (truth)", TRUTH))),
-    ("pitch moment (N·m)", (("insole", 1, r"insole $M_{g,y}$: measured", MEASURED),)),
-    ("horizontal GRF (N)", (("qp_ground_force_x", 0, r"$\bar\lambda_{g,x}$: the ID-CLF-QP's", MEASURED),
+    ("pitch moment (N·m)", (("insole", 1, r"insole $M_{g,y}$: measured", DEVICE),)),
+    ("horizontal GRF (N)", (("qp_ground_force_x", 0, r"$\bar\lambda_{g,x}$: the ID-CLF-QP's", DEVICE),
                             ("ground", 0, r"$F_{g,x}$: ground on the prosthesis foot (truth)", TRUTH))),
 )
 """Paper Fig. 6a's rows: y label and its curves (log, row, label, style). "insole" is the reading
