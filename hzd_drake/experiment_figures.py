@@ -161,13 +161,18 @@ def _force_panel(ax, case: CaseResult, spec, name: bool) -> None:
     the step; a curve cut off there says so in its label."""
     label, curves = spec
     cycle = shown_cycles(case)[0]
-    drawn = []
+    drawn, missing = [], []
     for log, row, curve_label, style in curves:
         t, values = _force_series(case, log)
         inside = (t >= cycle.start) & (t < cycle.end)
         v = values[row, inside]
-        if np.isfinite(v).any():  # the PD and impedance laws have no λ̄_g,x
+        if np.isfinite(v).any():
             drawn.append((t[inside] - cycle.start, v, curve_label, style, np.nanpercentile(v, (1, 99))))
+        else:  # the PD and impedance laws solve no QP: no λ̄_g,x
+            missing.append(curve_label.split(":")[0])
+    if missing:
+        ax.text(0.01, 0.97, f"no {', '.join(missing)}: this controller solves no QP", transform=ax.transAxes,
+                fontsize=7, va="top", bbox=dict(facecolor="white", alpha=0.8, lw=0))
     if drawn:
         low, high = min(d[4][0] for d in drawn), max(d[4][1] for d in drawn)
         pad = 0.08 * max(high - low, 1.0)
