@@ -18,9 +18,9 @@ from hzd_drake.closed_loop import (
 )
 from hzd_drake.controllers.gait import human_data_gait
 from hzd_drake.controllers.human import HumanController
+from hzd_drake.controllers.impedance_human import GAIT_TIME, ImpedanceHuman
 from hzd_drake.controllers.prosthesis_controller import GROUND_FORCE_X
 from hzd_drake.controllers.safety import Status
-from hzd_drake.controllers.impedance_human import GAIT_TIME, ImpedanceHuman
 from hzd_drake.domain_dynamics import constraint_jacobian
 from hzd_drake.domain_tracker import TRUE_DOMAIN
 from hzd_drake.gait import load_shipped_gait
