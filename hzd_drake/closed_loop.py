@@ -41,8 +41,7 @@ from hzd_drake.contact_plant import FALL_HEIGHT_FRACTION
 from hzd_drake.controllers.gait import Gait, controller_outputs
 from hzd_drake.controllers.human import HumanController, HumanControllerConfig, HumanStatus
 from hzd_drake.controllers.impedance_human import GAIT_TIME, ImpedanceHuman, ImpedanceHumanConfig, WearerDomain
-from hzd_drake.controllers.prosthesis_controller import (
-    GROUND_FORCE_X, PHASE_DOMAIN, PHASE_ENTRY, ProsthesisController)
+from hzd_drake.controllers.prosthesis_controller import GROUND_FORCE_X, PHASE_DOMAIN, PHASE_ENTRY, ProsthesisController
 from hzd_drake.controllers.safety import Status
 from hzd_drake.domain_dynamics import constrained_velocity, constraint_jacobian, constraint_rows
 from hzd_drake.domain_tracker import TRUE_DOMAIN
