@@ -168,10 +168,10 @@ def _force_panel(ax, case: CaseResult, spec, name: bool) -> None:
         v = values[row, inside]
         if np.isfinite(v).any():
             drawn.append((t[inside] - cycle.start, v, curve_label, style, np.nanpercentile(v, (1, 99))))
-        else:  # the PD and impedance laws solve no QP: no λ̄_g,x
+        else:  # no QP solved in the step (always so for the PD and impedance laws): no λ̄_g,x
             missing.append(curve_label.split(":")[0])
     if missing:
-        ax.text(0.01, 0.97, f"no {', '.join(missing)}: this controller solves no QP", transform=ax.transAxes,
+        ax.text(0.01, 0.97, f"no {', '.join(missing)}: no QP solved in this step", transform=ax.transAxes,
                 fontsize=7, va="top", bbox=dict(facecolor="white", alpha=0.8, lw=0))
     if drawn:
         low, high = min(d[4][0] for d in drawn), max(d[4][1] for d in drawn)

@@ -172,5 +172,5 @@ class IdClfQp:
             x = np.full(self.n, np.nan)
         self.x_prev = x if success else np.zeros(self.n)  # never warm-start from a failure
         lam = x[self.l_slice]
-        return QpSolution(success, x, x[: self.nv], x[self.u_slice], lam, float(x[-1]), float(np.sum(lam[self._x_free])),
-                          data, result, (self.dynamics, self.clf, self.bounds))
+        return QpSolution(success, x, x[: self.nv], x[self.u_slice], lam, float(x[-1]),
+                          float(np.sum(lam[self._x_free])), data, result, (self.dynamics, self.clf, self.bounds))

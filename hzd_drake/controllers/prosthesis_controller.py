@@ -72,7 +72,7 @@ class Command:
     status: Status
     clf_value: float  # V(ξ) of the domain (NaN when the outputs could not be computed)
     memory: Memory
-    ground_force_x: float = float("nan")  # the QP's λ̄_g,x (N; paper Fig. 6a), NaN when no QP was solved
+    ground_force_x: float  # the QP's λ̄_g,x (N; paper Fig. 6a), NaN when no QP was solved
 
 
 class DomainController:
@@ -116,7 +116,7 @@ class ProsthesisControl:
             full = Model(model.subject)
             for d in self.domains:
                 d.feedforward = TorqueByPhase.of(node_signals(full, model, gait, d.name), d.outputs)
-        self.last = None  # (OutputState, QpSolution or None) of the last tick, for tests
+        self.last = None  # (OutputState, QpSolution, terms) of this tick's QP, None if it ran none: λ̄_g,x, tests
         self._q_rows = [model.index(n) for n in ("qbar_pitch", "theta_pk", "theta_pa")]
         self._v_rows = [model.index(n) for n in ("qbar_x", "qbar_z", "qbar_pitch", "theta_pk", "theta_pa")]
         joints = [model.index(n) for n in ("theta_pk", "theta_pa")]
