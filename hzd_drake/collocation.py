@@ -46,7 +46,7 @@ from hzd_drake.domain_dynamics import FRICTION_COEFFICIENT
 from hzd_drake.human_data import JOINTS, HumanData, domain_segment, fit_domains
 from hzd_drake.hybrid import HybridSystem, six_domain_walk
 from hzd_drake.model import CONTACT_POINTS, Model
-from hzd_drake.node_dynamics import NodeFunctions, complex_step
+from hzd_drake.node_dynamics import Differentiable, NodeFunctions, complex_step
 from hzd_drake.outputs import OutputZeroingGains, hip_velocity_coefficients, output_names
 from hzd_drake.phase import PROSTHESIS_ANGLES, STATE_PHASE_DOMAINS, AngleMap, delta_row
 from hzd_drake.subject import Subject
@@ -148,6 +148,7 @@ class GaitProgram:
         self.angles = AngleMap.from_model(self.model)
         self.fits = fit_domains(data, options.degree)
         self.prog = MathematicalProgram()
+        self.differentiable = {}  # evaluator → its Differentiable, for ``scaled_program``
         self.order = self.system.cycle()
         self.alpha = {
             name: self.prog.NewContinuousVariables(len(JOINTS), options.degree + 1, f"alpha_{name}")
@@ -178,6 +179,17 @@ class GaitProgram:
         self.prog.AddBoundingBoxConstraint(0.0, 0.0, self.domains[0].q[0, self.model.index("q_x")])
         self._add_period()
         self._add_bezier_regularization()
+
+    def _constraint(self, f: Differentiable, lower, upper, variables, description: str = ""):
+        """A Python constraint, its callable kept for ``scaled_program`` (so is a cost's)."""
+        binding = self.prog.AddConstraint(f, lower, upper, variables, description=description)
+        self.differentiable[binding.evaluator()] = f
+        return binding
+
+    def _cost(self, f: Differentiable, variables, description: str = ""):
+        binding = self.prog.AddCost(f, variables, description=description)
+        self.differentiable[binding.evaluator()] = f
+        return binding
 
     # -- variables -------------------------------------------------------------------------------
     def _previous(self, name: str) -> str:
@@ -218,7 +230,7 @@ class GaitProgram:
         f = self.functions.dynamics(dv.contacts, U_SCALE, F_SCALE, dv.locks)
         n = self.model.num_positions
         for k in range(self.options.nodes):
-            self.prog.AddConstraint(f, np.zeros(n), np.zeros(n), dv.node(k), description=f"dynamics_{dv.name}[{k}]")
+            self._constraint(f, np.zeros(n), np.zeros(n), dv.node(k), description=f"dynamics_{dv.name}[{k}]")
 
     def _add_collocation(self, dv: DomainVariables) -> None:
         """Hermite–Simpson (separated) defects on (q, q̇) and (q̇, q̈), interval by interval."""
@@ -231,7 +243,7 @@ class GaitProgram:
             i, m, e = 2 * j, 2 * j + 1, 2 * j + 2
             for x, xd in ((dv.q, dv.v), (dv.v, dv.a)):
                 variables = np.concatenate([x[i], x[m], x[e], xd[i], xd[m], xd[e], [dv.T]])
-                binding = self.prog.AddConstraint(f, np.zeros(2 * n), np.zeros(2 * n), variables,
+                binding = self._constraint(f, np.zeros(2 * n), np.zeros(2 * n), variables,
                                                   description=f"hermite_simpson_{dv.name}[{j}]")
                 binding.evaluator().SetGradientSparsityPattern(pattern)
 
@@ -244,7 +256,7 @@ class GaitProgram:
             return
         f = self.functions.contact_acceleration(dv.contacts)
         for k in range(self.options.nodes):
-            self.prog.AddConstraint(f, np.zeros(m), np.zeros(m), np.concatenate([dv.q[k], dv.v[k], dv.a[k]]))
+            self._constraint(f, np.zeros(m), np.zeros(m), np.concatenate([dv.q[k], dv.v[k], dv.a[k]]))
 
     # -- §III outputs and phase variables ---------------------------------------------------------
     # One phase per Bézier segment: a segment shared by two domains (rts+rhl, lts+lhl) has one
@@ -325,7 +337,7 @@ class GaitProgram:
                 return ydd + kd * yd + kp * y
 
             variables = np.concatenate([dv.q[k], dv.v[k], dv.a[k], alpha.ravel(), params])
-            self.prog.AddConstraint(complex_step(held), np.zeros(n2), np.zeros(n2), variables,
+            self._constraint(complex_step(held), np.zeros(n2), np.zeros(n2), variables,
                                     description=f"outputs_{dv.name}[{k}]")
         previous = set(output_names(self._previous(dv.name))[1])
         fresh = [i for i, name in enumerate(names) if first or name not in previous]
@@ -337,7 +349,7 @@ class GaitProgram:
                 return np.vstack([y[fresh], yd[fresh]])
 
             variables = np.concatenate([dv.q[0], dv.v[0], dv.a[0], alpha.ravel(), params])
-            self.prog.AddConstraint(complex_step(y_and_yd), np.zeros(2 * len(fresh)), np.zeros(2 * len(fresh)),
+            self._constraint(complex_step(y_and_yd), np.zeros(2 * len(fresh)), np.zeros(2 * len(fresh)),
                                     variables, description=f"zero_dynamics_entry_{dv.name}")
         if dv.v_hip.size:
             h = hip_velocity_coefficients(self.angles.lengths) @ self.angles.rows(PROSTHESIS_ANGLES)
@@ -435,7 +447,7 @@ class GaitProgram:
         # (``_add_guard``), a dependent active row. Left out, it cost IPOPT iterations (subject 1's
         # last stage 246 → 475, subject 2's 173 → 245; docs/findings.md §3), so it stays.
         for k in range(self.options.nodes):
-            self.prog.AddConstraint(f, floor[k], np.full(len(free), np.inf), dv.q[k],
+            self._constraint(f, floor[k], np.full(len(free), np.inf), dv.q[k],
                                     description=f"clearance_{dv.name}[{k}]")
 
     def _swing_half(self, dv: DomainVariables) -> int | None:
@@ -460,10 +472,10 @@ class GaitProgram:
         if guard.kind != "height":
             return
         last = self.options.nodes - 1
-        self.prog.AddConstraint(self.functions.heights([guard.point]), [0.0], [0.0], dv.q[last],
+        self._constraint(self.functions.heights([guard.point]), [0.0], [0.0], dv.q[last],
                                 description=f"guard_{dv.name}")
         if not self._leaving(dv):
-            self.prog.AddConstraint(self.functions.vertical_velocity(guard.point), [-np.inf],
+            self._constraint(self.functions.vertical_velocity(guard.point), [-np.inf],
                                     [-self.options.strike_speed_mps], np.concatenate([dv.q[last], dv.v[last]]),
                                     description=f"strike_speed_{dv.name}")
 
@@ -507,12 +519,12 @@ class GaitProgram:
         impulse = prog.NewContinuousVariables(len(rows), f"Lambda_{dv.name}_{nxt.name}")
         self.impulses[dv.name] = impulse
         f = self.functions.impact(nxt.contacts, IMPULSE_SCALE, nxt.locks)
-        prog.AddConstraint(f, np.zeros(n + len(rows)), np.zeros(n + len(rows)),
+        self._constraint(f, np.zeros(n + len(rows)), np.zeros(n + len(rows)),
                            np.concatenate([nxt.q[0], dv.v[last], nxt.v[0], impulse]),
                            description=f"impact_{dv.name}_{nxt.name}")
         self._add_cone(impulse[: len(self._contact_rows(nxt))], self._contact_rows(nxt))
         for point in (p for p in dv.contacts if p not in nxt.contacts):  # released by the impact
-            prog.AddConstraint(self.functions.vertical_velocity(point), [0.0], [np.inf],
+            self._constraint(self.functions.vertical_velocity(point), [0.0], [np.inf],
                                np.concatenate([nxt.q[0], nxt.v[0]]))
 
     def _add_torque_jumps(self, dv: DomainVariables, nxt: DomainVariables) -> None:
@@ -606,6 +618,5 @@ class GaitProgram:
                 error = (S @ q - bernstein(human, s)) / o.angle_sigma_rad
                 return (weight * ((error**2).sum(0) + u_weight * (u**2).sum(0)))[None, :]
 
-            f = complex_step(cost)
-            self.prog.AddCost(lambda z, f=f: f(z)[0], np.concatenate([dv.q[k], dv.u[k], params]),
-                              description=f"cost_{dv.name}[{k}]")
+            self._cost(complex_step(cost, scalar=True), np.concatenate([dv.q[k], dv.u[k], params]),
+                       description=f"cost_{dv.name}[{k}]")

@@ -229,7 +229,7 @@ def solve(program: GaitProgram, solver: str = "ipopt", *, max_iterations: int = 
         if scales is None:
             result = engine.Solve(program.prog, x0, options)
         else:
-            result = engine.Solve(scaled_program(program.prog, scales), x0 / scales, options)
+            result = engine.Solve(scaled_program(program.prog, scales, program.differentiable), x0 / scales, options)
     except RuntimeError as error:  # Drake reports a refused option name or value only here
         if "option" not in str(error):
             raise

@@ -29,48 +29,73 @@ from hzd_drake.model import Model
 NODE_CACHE_SIZE = 256  # node passes kept: a domain's dynamics bindings all run before its holonomic ones
 
 
-def autodiff_wrap(function):
-    """Turn ``function(z, jacobian: bool) -> (value, jacobian or None)`` on floats into a Drake
-    constraint callable. A non-finite z gives NaN (value and derivatives) instead of reaching the
-    plant, which refuses it with an exception that would end the solve: IPOPT treats a NaN at a
-    trial point as an evaluation error and shortens the step."""
-    sizes = {}
+class Differentiable:
+    """A Drake constraint or cost callable from ``evaluate(x, jacobian: bool) -> (value,
+    Jacobian or None)`` on floats: Drake hands it floats, or AutoDiffXd arrays holding the
+    derivatives of its arguments, and gets the same kind back, the Jacobian chained onto the
+    incoming derivatives. ``scaled(s)`` is the same function of x̂ with x = s ⊙ x̂, for a program
+    in scaled variables (``scaled_program``): evaluated here in floats, with the chain rule on the
+    Jacobian's columns, instead of through a second Drake evaluator on AutoDiff objects, which
+    took a quarter of the gait NLP's function time. ``scalar``: a cost (the one value, not an
+    array)."""
 
-    def evaluate(z):
+    def __init__(self, evaluate, *, scalar: bool = False, scale=None):
+        self._evaluate, self.scalar, self._scale = evaluate, scalar, scale
+
+    def scaled(self, scale) -> Differentiable:
+        scale = np.asarray(scale, float)
+        return Differentiable(self._evaluate, scalar=self.scalar,
+                              scale=scale if self._scale is None else self._scale * scale)
+
+    def __call__(self, z):
         autodiff = z.dtype == object
         x = ExtractValue(z).ravel() if autodiff else np.asarray(z, float)
-        if not np.all(np.isfinite(x)):
-            if x.size not in sizes:  # the value's length, learned once at z = 0
-                sizes[x.size] = len(function(np.zeros(x.size), False)[0])
-            nan = np.full(sizes[x.size], np.nan)
-            if not autodiff:
-                return nan
-            return InitializeAutoDiff(nan, np.full((nan.size, ExtractGradient(z).shape[1]), np.nan)).ravel()
+        if self._scale is not None:
+            x = self._scale * x
         if autodiff:
-            value, jacobian = function(x, True)
-            return InitializeAutoDiff(value, jacobian @ ExtractGradient(z)).ravel()
-        return function(x, False)[0]
+            value, jacobian = self._evaluate(x, True)
+            if self._scale is not None:
+                jacobian = jacobian * self._scale
+            result = InitializeAutoDiff(value, jacobian @ ExtractGradient(z)).ravel()
+        else:
+            result = self._evaluate(x, False)[0]
+        return result[0] if self.scalar else result
 
-    return evaluate
+
+def autodiff_wrap(function) -> Differentiable:
+    """``function(z, jacobian: bool) -> (value, jacobian or None)`` on floats as a Drake
+    callable. A non-finite z gives NaN (value and derivatives) instead of reaching the plant,
+    which refuses it with an exception that would end the solve: IPOPT treats a NaN at a trial
+    point as an evaluation error and shortens the step."""
+    sizes = {}
+
+    def evaluate(x, jacobian):
+        if np.all(np.isfinite(x)):
+            return function(x, jacobian)
+        if x.size not in sizes:  # the value's length, learned once at z = 0
+            sizes[x.size] = len(function(np.zeros(x.size), False)[0])
+        nan = np.full(sizes[x.size], np.nan)
+        return nan, np.full((nan.size, x.size), np.nan) if jacobian else None
+
+    return Differentiable(evaluate)
 
 
-def complex_step(function, step: float = 1e-30):
-    """Turn ``function(Z)``, numpy code on a (n, batch) array that also works for complex
-    numbers, into a Drake constraint callable with exact derivatives by the complex step:
-    all n directions are evaluated in one batched call (cheap for small algebraic functions —
-    the outputs, defects and costs of the collocation)."""
+def complex_step(function, step: float = 1e-30, *, scalar: bool = False) -> Differentiable:
+    """``function(Z)``, numpy code on a (n, batch) array that also works for complex numbers, as
+    a Drake callable with exact derivatives by the complex step: all n directions are evaluated
+    in one batched call (cheap for small algebraic functions — the outputs, defects and costs of
+    the collocation)."""
     directions = {}
 
-    def evaluate(z):
-        if z.dtype == object:
-            x = ExtractValue(z).ravel()
-            if x.size not in directions:
-                directions[x.size] = 1j * step * np.eye(x.size)
-            values = function(x[:, None] + directions[x.size])
-            return InitializeAutoDiff(values.real[:, 0], (values.imag / step) @ ExtractGradient(z)).ravel()
-        return np.real(function(np.asarray(z, float)[:, None])[:, 0])
+    def evaluate(x, jacobian):
+        if not jacobian:
+            return np.real(function(x[:, None])[:, 0]), None
+        if x.size not in directions:
+            directions[x.size] = 1j * step * np.eye(x.size)
+        values = function(x[:, None] + directions[x.size])
+        return values.real[:, 0], values.imag / step
 
-    return evaluate
+    return Differentiable(evaluate, scalar=scalar)
 
 
 class Node(NamedTuple):

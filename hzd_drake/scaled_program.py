@@ -9,22 +9,28 @@ that it does not support it), so the change of variables is made here, binding b
 a copy: the original program stays as it is, and a solution maps back by x = s ⊙ x̂.
 
 Linear constraints, bounding boxes and quadratic costs become the same kinds of binding with
-scaled coefficients; every other evaluator is wrapped, x̂ ↦ e(s ⊙ x̂), which keeps its exact
-derivatives (the chain rule through AutoDiff) and its declared gradient sparsity.
+scaled coefficients; every other evaluator becomes x̂ ↦ e(s ⊙ x̂), with its exact derivatives and
+its declared gradient sparsity: through the evaluator's ``Differentiable`` where the caller
+gives it (``callables``), else by wrapping the evaluator (the chain rule through AutoDiff).
 """
 
 from __future__ import annotations
+
+from collections.abc import Mapping
 
 import numpy as np
 from pydrake.solvers import MathematicalProgram
 
 
-def scaled_program(prog: MathematicalProgram, scale) -> MathematicalProgram:
+def scaled_program(prog: MathematicalProgram, scale, callables: Mapping | None = None) -> MathematicalProgram:
     """The copy of ``prog`` in x̂ = x / ``scale`` (one positive, finite factor per decision
-    variable, in ``prog.decision_variables()`` order); its variables come in the same order."""
+    variable, in ``prog.decision_variables()`` order); its variables come in the same order.
+    ``callables`` maps evaluators of ``prog`` to the ``node_dynamics.Differentiable`` they were
+    made from (``GaitProgram.differentiable``)."""
     scale = np.asarray(scale, float)
     if scale.shape != (prog.num_vars(),) or not np.all(np.isfinite(scale) & (scale > 0)):
         raise ValueError(f"need {prog.num_vars()} finite scale factors > 0, got shape {scale.shape}")
+    callables = callables or {}
     new = MathematicalProgram()
     x_hat = new.NewContinuousVariables(prog.num_vars(), "x_hat")
 
@@ -42,7 +48,8 @@ def scaled_program(prog: MathematicalProgram, scale) -> MathematicalProgram:
         elif kind == "LinearConstraint":
             added = new.AddLinearConstraint(e.GetDenseA() * s, e.lower_bound(), e.upper_bound(), z)
         else:
-            added = new.AddConstraint(lambda x, e=e, s=s: e.Eval(s * x), e.lower_bound(), e.upper_bound(), z)
+            f = callables[e].scaled(s) if e in callables else (lambda x, e=e, s=s: e.Eval(s * x))
+            added = new.AddConstraint(f, e.lower_bound(), e.upper_bound(), z)
             pattern = e.gradient_sparsity_pattern()
             if pattern is not None:
                 added.evaluator().SetGradientSparsityPattern(pattern)
@@ -52,5 +59,5 @@ def scaled_program(prog: MathematicalProgram, scale) -> MathematicalProgram:
         if type(e).__name__ == "QuadraticCost":
             new.AddQuadraticCost(e.Q() * np.outer(s, s), e.b() * s, e.c(), z)
         else:
-            new.AddCost(lambda x, e=e, s=s: e.Eval(s * x)[0], z)
+            new.AddCost(callables[e].scaled(s) if e in callables else (lambda x, e=e, s=s: e.Eval(s * x)[0]), z)
     return new

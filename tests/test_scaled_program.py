@@ -1,6 +1,7 @@
 """The scaled copy of a MathematicalProgram (``hzd_drake.scaled_program``): every binding of the
-copy at x̂ = x / s is the original's at x, derivatives by the chain rule; a solve in x̂ finds the
-original's optimum; and the gait optimization's scale factors."""
+copy at x̂ = x / s is the original's at x, derivatives by the chain rule, both through the
+wrapped evaluators and through the gait NLP's own ``Differentiable`` callables; a solve in x̂
+finds the original's optimum; and the gait optimization's scale factors."""
 
 import unittest
 
@@ -37,16 +38,27 @@ class GaitProgramCopyTest(unittest.TestCase):
         x = cls.prog.GetInitialGuess(cls.prog.decision_variables())
         cls.x = np.where(np.isfinite(x), x, 0.0) + 0.01 * rng.standard_normal(x.size)
         cls.s = 10.0 ** rng.uniform(-2, 2, x.size)
-        cls.copy = scaled_program(cls.prog, cls.s)
+        cls.differentiable = program.differentiable
+        cls.copies = {"wrapped evaluators": scaled_program(cls.prog, cls.s),
+                      "Differentiable callables": scaled_program(cls.prog, cls.s, program.differentiable)}
 
     def pairs(self, constraints: bool):
         get = (lambda p: p.GetAllConstraints()) if constraints else (lambda p: p.GetAllCosts())
-        original, scaled = get(self.prog), get(self.copy)
-        self.assertEqual(len(original), len(scaled))
-        for a, b in zip(original, scaled):
-            index = self.prog.FindDecisionVariableIndices(a.variables())
-            self.assertEqual(list(self.copy.FindDecisionVariableIndices(b.variables())), list(index))
-            yield a.evaluator(), b.evaluator(), index
+        for name, copy in self.copies.items():
+            original, scaled = get(self.prog), get(copy)
+            self.assertEqual(len(original), len(scaled))
+            for a, b in zip(original, scaled):
+                index = self.prog.FindDecisionVariableIndices(a.variables())
+                self.assertEqual(list(copy.FindDecisionVariableIndices(b.variables())), list(index))
+                with self.subTest(copy=name, binding=a.evaluator().get_description()):
+                    yield a.evaluator(), b.evaluator(), index
+
+    def test_every_python_binding_has_its_callable(self):
+        """So the gait NLP's scaled copy evaluates none of them through a second evaluator."""
+        bindings = [*self.prog.GetAllConstraints(), *self.prog.GetAllCosts()]
+        python = [b.evaluator() for b in bindings if type(b.evaluator()).__name__.startswith("PyFunction")]
+        self.assertGreater(len(python), 100)
+        self.assertTrue(all(e in self.differentiable for e in python))
 
     def test_every_constraint_and_its_derivatives_agree(self):
         kinds = set()
