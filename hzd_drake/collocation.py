@@ -181,7 +181,7 @@ class GaitProgram:
         self._add_bezier_regularization()
 
     def _constraint(self, f: Differentiable, lower, upper, variables, description: str = ""):
-        """A Python constraint, its callable kept for ``scaled_program`` (so is a cost's)."""
+        """A Python constraint whose callable ``scaled_program`` will evaluate directly (``_cost``: a cost)."""
         binding = self.prog.AddConstraint(f, lower, upper, variables, description=description)
         self.differentiable[binding.evaluator()] = f
         return binding
@@ -244,7 +244,7 @@ class GaitProgram:
             for x, xd in ((dv.q, dv.v), (dv.v, dv.a)):
                 variables = np.concatenate([x[i], x[m], x[e], xd[i], xd[m], xd[e], [dv.T]])
                 binding = self._constraint(f, np.zeros(2 * n), np.zeros(2 * n), variables,
-                                                  description=f"hermite_simpson_{dv.name}[{j}]")
+                                           description=f"hermite_simpson_{dv.name}[{j}]")
                 binding.evaluator().SetGradientSparsityPattern(pattern)
 
     def _add_holonomic(self, dv: DomainVariables) -> None:
@@ -338,7 +338,7 @@ class GaitProgram:
 
             variables = np.concatenate([dv.q[k], dv.v[k], dv.a[k], alpha.ravel(), params])
             self._constraint(complex_step(held), np.zeros(n2), np.zeros(n2), variables,
-                                    description=f"outputs_{dv.name}[{k}]")
+                             description=f"outputs_{dv.name}[{k}]")
         previous = set(output_names(self._previous(dv.name))[1])
         fresh = [i for i, name in enumerate(names) if first or name not in previous]
         if fresh:
@@ -350,7 +350,7 @@ class GaitProgram:
 
             variables = np.concatenate([dv.q[0], dv.v[0], dv.a[0], alpha.ravel(), params])
             self._constraint(complex_step(y_and_yd), np.zeros(2 * len(fresh)), np.zeros(2 * len(fresh)),
-                                    variables, description=f"zero_dynamics_entry_{dv.name}")
+                             variables, description=f"zero_dynamics_entry_{dv.name}")
         if dv.v_hip.size:
             h = hip_velocity_coefficients(self.angles.lengths) @ self.angles.rows(PROSTHESIS_ANGLES)
             self.prog.AddLinearEqualityConstraint(np.append(h, -1.0)[None, :], [0.0], np.append(dv.v[0], dv.v_hip))
@@ -448,7 +448,7 @@ class GaitProgram:
         # last stage 246 → 475, subject 2's 173 → 245; docs/findings.md §3), so it stays.
         for k in range(self.options.nodes):
             self._constraint(f, floor[k], np.full(len(free), np.inf), dv.q[k],
-                                    description=f"clearance_{dv.name}[{k}]")
+                             description=f"clearance_{dv.name}[{k}]")
 
     def _swing_half(self, dv: DomainVariables) -> int | None:
         """0 or 1: which of its swing's two domains ``dv`` is (the first has a sole that the
@@ -473,11 +473,11 @@ class GaitProgram:
             return
         last = self.options.nodes - 1
         self._constraint(self.functions.heights([guard.point]), [0.0], [0.0], dv.q[last],
-                                description=f"guard_{dv.name}")
+                         description=f"guard_{dv.name}")
         if not self._leaving(dv):
             self._constraint(self.functions.vertical_velocity(guard.point), [-np.inf],
-                                    [-self.options.strike_speed_mps], np.concatenate([dv.q[last], dv.v[last]]),
-                                    description=f"strike_speed_{dv.name}")
+                             [-self.options.strike_speed_mps], np.concatenate([dv.q[last], dv.v[last]]),
+                             description=f"strike_speed_{dv.name}")
 
     def _add_unloading(self, dv: DomainVariables) -> None:
         """Every contact that leaves at the domain's end — the one a force guard lifts, or the
@@ -520,12 +520,12 @@ class GaitProgram:
         self.impulses[dv.name] = impulse
         f = self.functions.impact(nxt.contacts, IMPULSE_SCALE, nxt.locks)
         self._constraint(f, np.zeros(n + len(rows)), np.zeros(n + len(rows)),
-                           np.concatenate([nxt.q[0], dv.v[last], nxt.v[0], impulse]),
-                           description=f"impact_{dv.name}_{nxt.name}")
+                         np.concatenate([nxt.q[0], dv.v[last], nxt.v[0], impulse]),
+                         description=f"impact_{dv.name}_{nxt.name}")
         self._add_cone(impulse[: len(self._contact_rows(nxt))], self._contact_rows(nxt))
         for point in (p for p in dv.contacts if p not in nxt.contacts):  # released by the impact
             self._constraint(self.functions.vertical_velocity(point), [0.0], [np.inf],
-                               np.concatenate([nxt.q[0], nxt.v[0]]))
+                             np.concatenate([nxt.q[0], nxt.v[0]]))
 
     def _add_torque_jumps(self, dv: DomainVariables, nxt: DomainVariables) -> None:
         """|u(first node of v⁺) − u(last node of v)| ≤ ``max_torque_jump_nm`` for every actuator.
