@@ -329,19 +329,20 @@ class WalkResult:
 class _FallMonitor:
     """Simulator monitor: stops the run on a fall (``FallCriteria``) and remembers why."""
 
-    def __init__(self, loop: ClosedLoop, criteria: FallCriteria):
+    def __init__(self, loop: ClosedLoop, criteria: FallCriteria, root):
         self.loop, self.criteria = loop, criteria
         model = loop.station.model
         self.z, self.pitch = model.index("q_z"), model.index("q_pitch")
         self.min_height = criteria.hip_height_fraction * standing_positions(model)[self.z]
         self.entry = loop.station.diagram.GetOutputPort(f"{TRUE_DOMAIN}_time")
+        # The run's subcontexts, looked up once: the monitor runs every 1 ms step.
+        self._plant_context = loop.station.plant_context(root)
+        self._station_context = loop.station.diagram.GetMyContextFromRoot(root)
         self.reason = ""
 
     def __call__(self, root) -> EventStatus:
-        station = self.loop.station
-        x = station.model.plant.GetPositionsAndVelocities(station.plant_context(root))
-        station_context = station.diagram.GetMyContextFromRoot(root)
-        stuck = root.get_time() - self.entry.Eval(station_context)[0]
+        x = self.loop.station.model.plant.GetPositionsAndVelocities(self._plant_context)
+        stuck = root.get_time() - self.entry.Eval(self._station_context)[0]
         if not np.all(np.isfinite(x)):
             self.reason = "non-finite state"
         elif x[self.z] < self.min_height:
@@ -367,7 +368,7 @@ def simulate(loop: ClosedLoop, duration: float, *, initial_state=None, criteria:
     loop.station.set_state(root, q, v)
     for setup in loop.setup:
         setup(root)
-    monitor = _FallMonitor(loop, criteria)
+    monitor = _FallMonitor(loop, criteria, root)
     simulator.set_monitor(monitor)
     simulator.Initialize()
     start = time.perf_counter()
