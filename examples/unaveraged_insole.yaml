@@ -72,6 +72,7 @@ safety:
   torque_limit_nm: [140.0, 160.0]  # knee, ankle: the URDF effort limits (MyoSuite OSL scale)
   slew_nm_per_s: 5000.0   # estimate: 45 N·m per 111 Hz tick, above human torque rise rates
   fault_damping_nm_s_per_rad: 2.0  # damped mode on a fault while the encoders are fresh
+  max_abs_rate_rad_s: 40.0  # … and their rates plausible (the controller's max_abs_rate); else zero
 socket:
   # The wearer–device interface: the iWalk's straps and padding on the bent shank, as a planar
   # bushing between thigh and socket link (model.Model(socket=...)); 0 welds them. Estimates:

@@ -40,7 +40,8 @@ from hzd_drake.lcm_messages import (
     prosthesis_encoders_t,
     thigh_imu_t,
 )
-from hzd_drake.model import Model
+from hzd_drake.controllers.safety import clamp, within
+from hzd_drake.model import PROSTHESIS_ACTUATORS, Model
 from hzd_drake.sensors import SafetyConfig, StationConfig, load_config
 from hzd_drake.station import PROSTHESIS_OUTPUTS, Station
 from hzd_drake.subject import Subject
@@ -135,7 +136,8 @@ class SafetyFilter(LeafSystem):
     and ``safety_status`` (``WAITING``/``ARMED``/``FAULT``). Armed: the request clamped to
     ±``torque_limit_nm`` and moved by at most ``slew_nm_per_s``·period per tick. Fault: at once
     (no slew: reaching the passive state wins over smoothness) −``fault_damping``·θ̇ while the
-    encoders are fresh, else zero; latched until the context is re-initialized."""
+    encoders are fresh and their rates finite and within ``max_abs_rate_rad_s``, else zero;
+    latched until the context is re-initialized."""
 
     def __init__(self, config: SafetyConfig, periods: list[float], encoder_stream: int = 0, offset_s: float = 0.0):
         super().__init__()
@@ -191,7 +193,9 @@ class SafetyFilter(LeafSystem):
             if stale[self.encoder_stream]:
                 return np.zeros(2)
             rates = self._encoders.Eval(context)[2:]
-            return np.clip(-self.config.fault_damping_nm_s_per_rad * rates, -self.limit, self.limit)
+            if not within(rates, self.config.max_abs_rate_rad_s):  # a fresh message can still carry NaN
+                return np.zeros(2)
+            return clamp(-self.config.fault_damping_nm_s_per_rad * rates, self.limit)
         step = self.config.slew_nm_per_s * self.config.period_s
         return np.clip(last + np.clip(request - last, -step, step), -self.limit, self.limit)
 
@@ -201,6 +205,8 @@ def make_hardware_station(subject: Subject, lcm: DrakeLcm, config: StationConfig
     """The hardware station Diagram of ``subject`` on ``lcm`` (the subject's model gives the
     tracker its foot geometry)."""
     config = load_config() if config is None else config
+    model = Model(subject)
+    _check_torque_limit(config.safety, model)
     builder = DiagramBuilder()
     builder.AddSystem(LcmInterfaceSystem(lcm))
     decoders = {}
@@ -212,7 +218,7 @@ def make_hardware_station(subject: Subject, lcm: DrakeLcm, config: StationConfig
         decoders[stream.port] = decoder
 
     tracker = builder.AddNamedSystem("prosthesis_domain_tracker",
-                                     ProsthesisDomainTracker(Model(subject), config.prosthesis_tracker, initial_domain))
+                                     ProsthesisDomainTracker(model, config.prosthesis_tracker, initial_domain))
     builder.Connect(decoders[ports.INSOLE].GetOutputPort(ports.INSOLE), tracker.GetInputPort(ports.INSOLE))
     for name in (ports.DOMAIN, DOMAIN_TIME, DOMAIN_ANOMALIES):
         builder.ExportOutput(tracker.GetOutputPort(name), name)
@@ -229,6 +235,16 @@ def make_hardware_station(subject: Subject, lcm: DrakeLcm, config: StationConfig
     diagram = builder.Build()
     diagram.set_name("hardware_station")
     return diagram
+
+
+def _check_torque_limit(safety: SafetyConfig, model: Model) -> None:
+    """The filter's clamp may be tighter than the drives' effort limits (the URDF's, which the
+    controllers clamp to), never looser: the two live in different files."""
+    names = list(model.actuator_names())
+    effort = model.effort_limits()[[names.index(n) for n in PROSTHESIS_ACTUATORS]]
+    if np.any(np.asarray(safety.torque_limit_nm, dtype=float) > effort):
+        raise ValueError(f"safety.torque_limit_nm {list(safety.torque_limit_nm)} exceeds the prosthesis's "
+                         f"effort limits {effort.tolist()} N·m (knee, ankle)")
 
 
 def _add_safety_filter(builder: DiagramBuilder, config: StationConfig, decoders: dict) -> SafetyFilter:

@@ -117,6 +117,7 @@ class SafetyConfig:
     torque_limit_nm: list[float] = field(default_factory=lambda: [140.0, 160.0])
     slew_nm_per_s: float = 5000.0
     fault_damping_nm_s_per_rad: float = 2.0
+    max_abs_rate_rad_s: float = 40.0
 
 
 @dataclass

@@ -3,6 +3,7 @@ are the simulated station's, the watchdog fires within a control period, torque 
 limit hold, and a controller gives the same torques through LCM and the device emulator as
 connected directly to the simulated station."""
 
+import dataclasses
 import unittest
 
 import numpy as np
@@ -139,7 +140,22 @@ class Watchdog(unittest.TestCase):
         self.assertTrue(np.all(np.isfinite(bench.command())))
 
 
+    def test_the_fault_damping_ignores_implausible_rates(self):
+        """A fresh encoder message can still carry a NaN or absurd rate: the fault command is then
+        zero, as the controllers' own damping fallback is (``safety.damping_torque``)."""
+        for rates in ((np.nan, 0.5), (1e9, 0.5)):
+            bench = Bench([np.nan, 0.0])
+            bench.run(0.02, encoder_rates=rates)
+            self.assertIsNotNone(bench.fault_time())
+            np.testing.assert_array_equal(bench.command(), [0.0, 0.0])
+
+
 class Limits(unittest.TestCase):
+    def test_a_clamp_looser_than_the_drives_is_refused(self):
+        loose = dataclasses.replace(CONFIG, safety=dataclasses.replace(CONFIG.safety, torque_limit_nm=[150.0, 160.0]))
+        with self.assertRaisesRegex(ValueError, "exceeds the prosthesis's effort limits"):
+            make_hardware_station(SUBJECT, DrakeLcm("memq://"), loose)
+
     def test_clamp_and_slew(self):
         bench = Bench([1000.0, -1000.0])
         log = []
