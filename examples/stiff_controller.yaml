@@ -32,14 +32,14 @@ holonomic_weight: 1.0          # rows of J̄_h in J_c (soft holonomic constraint
 
 solver: osqp                   # osqp | clarabel (see controllers/id_clf_qp.py)
 
-# PD baseline and the safe fallback: u = −Aᵀ (k_p y₂ + k_d ẏ₂ ; k_v y₁), saturated.
+# PD baseline and the safe fallback: u = −Aᵀ (k_v y₁ ; k_p y₂ + k_d ẏ₂), saturated.
 pd_kp: 150.0
 pd_kd: 8.0
 pd_kv: 20.0
 # "impedance" mode (not the paper's; docs/findings.md §6, session 18): the gait's torque at the
 # phase plus this PD on the same outputs. Chosen from eleven gain pairs on the thigh phase: with
-# 600/40 subjects 1 and 2 walk 16 and 11 strides without a handrail; 650/45 and 700/45 each fell
-# one subject after 6. Stiffer than the baseline's, as the gaits' loaded stance knee needs.
+# 600/40 subjects 1 and 2 complete 16 and 11 of 20 steps without a handrail; 650/45 and 700/45
+# each fell one subject after 6. Stiffer than the baseline's, as the gaits' loaded stance knee needs.
 impedance_kp: 600.0
 impedance_kd: 40.0
 impedance_kv: 20.0

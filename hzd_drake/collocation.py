@@ -7,8 +7,8 @@ in rts; impulses Λ at each strike. One NLP concept per method, as in TROPIC.
 Collocation: Hermite–Simpson, separated form (2K+1 nodes per domain, K intervals), with the
 dynamics imposed implicitly at every node (D q̈ + H = B u + J_hᵀλ with q̈ and λ as variables,
 no D⁻¹). Why: it is 4th-order accurate in the states, so a mesh of 8 intervals per domain gives a
-gait whose single-support domains the exact hybrid model reproduces (|Δq̇| ≤ 0.13 at the next
-guard; docs/findings.md), and 16 intervals one that is a fixed point of the exact model's return
+gait whose single-support domains the exact hybrid model reproduces (|Δq̇| ≤ 0.074 at the next
+guard; docs/findings.md §2), and 16 intervals one that is a fixed point of the exact model's return
 map to < 10⁻⁴ (the shipped gaits) — which matters because the gait is then *verified* by
 re-simulation — and Simpson's rule is its own consistent quadrature for the cost.
 
@@ -60,7 +60,8 @@ SPRING_COORDINATE = {"right_ground_spring": "q_rs", "left_ground_spring": "q_ls"
 @dataclass(frozen=True)
 class GaitOptions:
     """Mesh, cost weights and bounds of the gait optimization (paper §III cost:
-    Σ wᵢ(θᵢ − B(α^H, τ))² + uᵀu, here ∫ Σ((θᵢ − B_i)/σ_θ)² + |u/u_ref|² dt)."""
+    Σ wᵢ(θᵢ − B(α^H, τ))² + uᵀu, here ∫ Σ((θᵢ − B_i)/σ_θ)² + |u/u_ref|² over each domain's
+    normalized time, weighted by its human-data duration: ``GaitProgram._add_cost``)."""
 
     intervals: int = 3
     degree: int = 5
@@ -263,7 +264,7 @@ class GaitProgram:
     # τ running over both, so the desired outputs and their rates are continuous across the
     # identity reset between them, wherever its guard falls (the human data's 19 %/19 % split
     # only seeds it). State-based: τ = (δ(q) − δ⁰)/(δᶠ − δ⁰) with (δ⁰, δᶠ) per segment;
-    # time-based (lts+lhl): τ = t/(T_lts + T_lhl), t from the segment's start.
+    # time-based (rhs, lhs, and lts+lhl): τ = t/T over the segment's domains, t from its start.
 
     def _segment_domains(self, segment: str) -> list[DomainVariables]:
         return [dv for dv in self.domains if dv.segment == segment]

@@ -35,7 +35,7 @@ def describe(subject: Subject) -> dict:
             "shoes_and_lift": b.shoes_kg,
             "total": b.total_kg,
             "note": (
-                "body segments = de Leva fractions x body mass (the right shank and foot are kept, "
+                f"body segments = {subject.anthropometry} fractions x body mass (the right shank and foot are kept, "
                 "folded on the iWalk: the adapter replaces them in the load path, not in the mass); "
                 "worn system 10.54 kg = AMPRO3 5.95 kg below the load cell + 4.59 kg iWalk, IMU, "
                 "battery and electronics on the right thigh (paper SV); shoes carry the ground springs"

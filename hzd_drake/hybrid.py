@@ -16,6 +16,7 @@ from dataclasses import dataclass, replace
 
 from hzd_drake.model import CONTACT_POINTS, HUMAN_ACTUATORS, PROSTHESIS_ACTUATORS
 from hzd_drake.outputs import output_names
+from hzd_drake.phase import TIME_PHASE_DOMAINS
 
 ACTUATORS = HUMAN_ACTUATORS + PROSTHESIS_ACTUATORS
 GUARD_KINDS = ("height", "normal_force")
@@ -179,22 +180,19 @@ SOLE_SPRINGS = {"r": "q_rs", "l": "q_ls"}  # contact points r*, l* and their sol
 
 def six_domain_walk(lock_swing_springs: bool = False) -> HybridSystem:
     """The paper's six-domain cycle rhs → rts → rhl → lhs → lts → lhl → rhs (§II, Fig. 2),
-    with the contact sets of DESIGN §4; phase variables δ_v of §III (time-based in lts, lhl).
+    with the contact sets of DESIGN §4; phase variables δ_v of §III, time-based in rhs, lhs, lts and
+    lhl (``phase.TIME_PHASE_DOMAINS``; the paper has rhs and lhs state-based: ``phase`` docstring says why).
 
     ``lock_swing_springs``: a sole with no contact has its ground spring held at rest (one more
     constraint row; its impact stops it), as the gait NLP holds it (``collocation`` docstring).
     The certificate's default (``stability``): with it the shipped 16-interval gaits are fixed
     points to 2.9·10⁻⁵ and 6.5·10⁻⁵; with the free springs to 7.3·10⁻⁴ and 3.9·10⁻⁴
     (docs/findings.md §3)."""
-    socket, linear, time = "socket_pitch", "socket_linearized_hip_position", "time"
-    domains = (
-        Domain("rhs", ("rh", "lt"), outputs=_outputs("rhs"), phase_variable=socket),
-        Domain("rts", ("rh", "rt"), outputs=_outputs("rts"), phase_variable=linear),
-        Domain("rhl", ("rt",), outputs=_outputs("rhl"), phase_variable=linear),
-        Domain("lhs", ("rt", "lh"), outputs=_outputs("lhs"), phase_variable=linear),
-        Domain("lts", ("lh", "lt"), outputs=_outputs("lts"), phase_variable=time),
-        Domain("lhl", ("lt",), outputs=_outputs("lhl"), phase_variable=time),
-    )
+    contacts = {"rhs": ("rh", "lt"), "rts": ("rh", "rt"), "rhl": ("rt",), "lhs": ("rt", "lh"), "lts": ("lh", "lt"),
+                "lhl": ("lt",)}
+    domains = tuple(Domain(name, points, outputs=_outputs(name),
+                           phase_variable="time" if name in TIME_PHASE_DOMAINS else "socket_linearized_hip_position")
+                    for name, points in contacts.items())
     edges = (
         Edge("rhs", "rts", Guard("height", "rt"), "impact"),
         Edge("rts", "rhl", Guard("normal_force", "rh"), "identity"),

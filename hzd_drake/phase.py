@@ -9,8 +9,9 @@ six joints held the walker's only freedom is the rock of its ground springs, and
 ties the whole leg motion to it: the socket pitch is nearly stationary at both heel strikes (hip
 flexion peaks at the prosthesis's, extension at the other's), so ∂τ/∂δ is large there. Measured
 on the exact model under output zeroing (docs/findings.md §3): closed-loop eigenvalues up to
-+45 s⁻¹ in rhs and +2300 s⁻¹ at lhs entry with the paper's phases, against at most +4.5 s⁻¹ with
-all outputs on time; decoupling-matrix condition numbers 1e4–1e6. A clock in double support is
++45 s⁻¹ in rhs and lhs with the paper's phases (and +2300 s⁻¹ at lhs entry with only the human's
+outputs on time), against at most +4.5 s⁻¹ with all outputs on time; decoupling-matrix condition
+numbers 1e4–1e6. A clock in double support is
 what the paper already does in lts and lhl, and the domain's entry is a sensed event (a heel
 strike) either way.
 

@@ -58,7 +58,9 @@ class SixDomainWalkTest(unittest.TestCase):
         self.assertEqual(self.system.domain("lhs").outputs,
                          ("theta_lh", "theta_lk", "theta_la", "theta_rh", "theta_pk", "theta_pa"))
         self.assertNotIn("theta_pa", self.system.domain("rts").outputs)
-        self.assertEqual(self.system.domain("lhl").phase_variable, "time")
+        # the phases every consumer computes (phase.py): the clock in rhs, lhs, lts and lhl
+        self.assertEqual({d.name for d in self.system.domains if d.phase_variable == "time"},
+                         {"rhs", "lhs", "lts", "lhl"})
 
     def test_describe_is_json_with_domains_and_edges(self):
         described = json.loads(json.dumps(describe_hybrid(self.system)))
