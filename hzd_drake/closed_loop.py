@@ -43,7 +43,7 @@ from hzd_drake.controllers.human import HumanController, HumanControllerConfig, 
 from hzd_drake.controllers.impedance_human import GAIT_TIME, ImpedanceHuman, ImpedanceHumanConfig, WearerDomain
 from hzd_drake.controllers.prosthesis_controller import GROUND_FORCE_X, PHASE_DOMAIN, PHASE_ENTRY, ProsthesisController
 from hzd_drake.controllers.safety import Status
-from hzd_drake.domain_dynamics import constrained_velocity, constraint_jacobian, constraint_rows
+from hzd_drake.domain_dynamics import constrained_velocity, constraint_jacobian, place_on_ground
 from hzd_drake.domain_tracker import TRUE_DOMAIN
 from hzd_drake.faults import Wiring, insert_faults
 from hzd_drake.gait import Gait as OptimizedGait
@@ -102,7 +102,7 @@ def gait_state(model: Model, gait, domain: str = "rhs", tau: float = 0.0, at_res
         q[model.index("theta_pa")] = q[model.index("theta_pk")] - q[model.index("q_pitch")] - q[model.index("theta_rh")]
     _load_springs(model, contacts, q)
     q[model.index("q_z")] -= model.contact_positions(q, contacts)[:, 1].min()
-    q = _on_ground(model, contacts, q)
+    q = place_on_ground(model, contacts, q, held=("q_rs", "q_ls"))  # the springs carry the weight
     v = np.zeros(model.num_positions)
     if at_rest:
         return q, v
@@ -111,22 +111,6 @@ def gait_state(model: Model, gait, domain: str = "rhs", tau: float = 0.0, at_res
     base = [model.index(n) for n in TRANSLATION]  # the torso keeps its (upright) pitch
     v[base] = np.linalg.lstsq(J[:, base], -J @ v, rcond=None)[0]
     return q, constrained_velocity(model, contacts, q, v)
-
-
-def _on_ground(model: Model, contacts, q, iterations: int = 20) -> np.ndarray:
-    """``domain_dynamics.place_on_ground`` with the spring deflections held (they carry the weight):
-    Gauss–Newton, min-norm over the other coordinates, on the contacts' heights."""
-    springs = [model.index(n) for n in ("q_rs", "q_ls")]
-    free = np.setdiff1d(np.arange(model.num_positions), springs)
-    z_rows = [i for i, (_, axis) in enumerate(constraint_rows(model, contacts)) if axis == "z"]
-    names = [p for p, axis in constraint_rows(model, contacts) if axis == "z"]
-    q = np.array(q, float)
-    for _ in range(iterations):
-        z = model.contact_positions(q, names)[:, 1]
-        if np.max(np.abs(z)) < 1e-13:
-            break
-        q[free] -= np.linalg.lstsq(constraint_jacobian(model, q, contacts)[z_rows][:, free], z, rcond=None)[0]
-    return q
 
 
 def _load_springs(model: Model, contacts, q) -> None:

@@ -166,19 +166,21 @@ def reset(model: Model, edge: Edge, target: Domain, q, v) -> tuple[np.ndarray, n
     return np.array(q, float), np.array(v, float)
 
 
-def place_on_ground(model: Model, contacts, q, iterations: int = 20, tol: float = 1e-13) -> np.ndarray:
+def place_on_ground(model: Model, contacts, q, iterations: int = 20, tol: float = 1e-13, held=()) -> np.ndarray:
     """q moved least (Gauss–Newton, min-norm steps) so the constrained points' z rows are 0:
-    puts a start pose on the ground, and after a reset removes the guard-localization error."""
+    puts a start pose on the ground, and after a reset removes the guard-localization error.
+    The coordinates named in ``held`` keep their values (e.g. loaded ground springs)."""
     q = np.array(q, float)
     rows = constraint_rows(model, contacts)
     z_rows = [i for i, (_, axis) in enumerate(rows) if axis == "z"]
     names = [p for p, axis in rows if axis == "z"]
+    free = np.setdiff1d(np.arange(model.num_positions), [model.index(n) for n in held])
     for _ in range(iterations):
         z = model.contact_positions(q, names)[:, 1]
         if np.max(np.abs(z), initial=0.0) < tol:
             break
-        Jz = constraint_jacobian(model, q, contacts)[z_rows]
-        q -= np.linalg.lstsq(Jz, z, rcond=None)[0]
+        Jz = constraint_jacobian(model, q, contacts)[z_rows][:, free]
+        q[free] -= np.linalg.lstsq(Jz, z, rcond=None)[0]
     return q
 
 

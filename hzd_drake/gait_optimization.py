@@ -294,10 +294,6 @@ def guess_from_gait(program: GaitProgram, gait) -> np.ndarray:
     return x
 
 
-def _total_mass(model: Model) -> float:
-    return model.plant.CalcTotalMass(model.plant.CreateDefaultContext())
-
-
 def _scale_to_subject(program: GaitProgram, x: np.ndarray, source) -> None:
     """Carry a decision vector resampled from ``source``'s gait over to ``program``'s subject by
     dynamic similarity (in place): lengths scale with the stature ratio r, times with √r (equal
@@ -311,7 +307,7 @@ def _scale_to_subject(program: GaitProgram, x: np.ndarray, source) -> None:
     dynamics residual of 124 copied as it is, 13 scaled; IPOPT then needs 217 iterations (82 s)
     instead of 254 (97 s), and 353 s from the seed (docs/findings.md §3)."""
     prog, model = program.prog, program.model
-    r, m = program.subject.height_m / source.height_m, _total_mass(model) / _total_mass(Model(source))
+    r, m = program.subject.height_m / source.height_m, model.total_mass() / Model(source).total_mass()
     root = np.sqrt(r)
 
     def scale(variables, factor):
