@@ -73,6 +73,7 @@ _PERCENT_TOL = 1e-6
 SHIPPED_FILES = {
     "winter_average": "gait_winter_average.csv",
     "opensim_subject01": "gait_opensim_subject01_right.csv",
+    "opensim_subject01_left": "gait_opensim_subject01_left.csv",  # the same trial's left-leg stride
 }
 # "For each of our subjects, we selected a data set obtained with subjects with similar height
 # and mass" (paper §III); see shared/data/README.md.

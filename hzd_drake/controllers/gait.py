@@ -20,7 +20,8 @@ from hzd_drake.hybrid import six_domain_walk
 from hzd_drake.phase import DOMAINS, TIME_PHASE_DOMAINS, ProsthesisLengths, delta_coefficients
 
 NOMINAL_STRIDE_S = 1.1
-"""Stride time of the human-data gait (Winter's average cadence, ~105 steps/min)."""
+"""Stride time of the human-data gait, a round figure: the shipped data's strides are 1.14 s
+(Winter's average, ~105 steps/min) and 1.23 s (OpenSim subject01)."""
 
 
 class GaitLike(Protocol):

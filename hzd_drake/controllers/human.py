@@ -235,7 +235,7 @@ class HumanControl:
     """The tick as a plain function (tests, benchmarks); never raises on its inputs and always
     returns finite torques within the human actuators' effort limits."""
 
-    def __init__(self, model: Model, gait, config: HumanControllerConfig | None = None, system=None):
+    def __init__(self, model: Model, gait, config: HumanControllerConfig | None = None):
         if model.subsystem:
             raise ValueError("the human controller needs the full model, not the prosthesis subsystem")
         self.model = model
@@ -247,7 +247,7 @@ class HumanControl:
         limits = model.effort_limits()
         self.u_max = limits[[names.index(a) for a in HUMAN_ACTUATORS]]
         self.joints = [model.plant.GetJointByName(a).velocity_start() for a in HUMAN_ACTUATORS]
-        system = six_domain_walk() if system is None else system
+        system = six_domain_walk()
         self.domains = [_Domain(model, gait, d, system.domain(d).contacts, self.config, self.u_max)
                         for d in ports.DOMAIN_NAMES]
         self.nq = model.plant.num_positions()
