@@ -5,8 +5,10 @@ A vector of ``m`` outputs of degree ``n`` is described by a coefficient array ``
 
     y^d_i(τ, α) = Σ_k α[i, k] · b_{k,n}(τ),    b_{k,n}(τ) = C(n, k) τ^k (1 − τ)^(n − k).
 
-The desired output is linear in α, so gait optimization and the CLF-QP controller work with the
-basis rows ``b(τ)``, ``b'(τ)``, ``b''(τ)`` directly (``y^d = α @ b``). τ outside [0, 1] is *not*
+The desired output is linear in α: ``y^d = α @ b(τ)`` with the basis rows ``b(τ)``, ``b'(τ)``,
+``b''(τ)`` (``bernstein_basis``). Two consumers evaluate the same polynomials their own way, for
+speed: the gait NLP batches complex-step directions through ``collocation.bernstein``, and the
+controller's outputs use the monomial form (``outputs._power_form``). τ outside [0, 1] is *not*
 clipped: the polynomial is extrapolated, because a state-based phase variable can overshoot its
 nominal range slightly and the controller must then see a smooth continuation, not a kink.
 (Drake's ``BezierCurve`` clamps outside its time interval instead; see :meth:`Bezier.to_drake`.)

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 
+from hzd_drake.bezier import bernstein_basis
 from hzd_drake.collocation import GaitOptions, GaitProgram, bernstein
 from hzd_drake.gait_optimization import seed, set_initial_guess
 from hzd_drake.human_data import subject_data
@@ -25,6 +26,15 @@ class BernsteinTest(unittest.TestCase):
         batch = np.array([0.1, 0.5, 0.9])
         stacked = np.repeat(alpha[:, :, None], 3, axis=2)
         np.testing.assert_allclose(bernstein(stacked, batch), bernstein(alpha, batch), atol=1e-14)
+
+    def test_it_is_the_bezier_modules_polynomial(self):
+        """The NLP's own batched evaluation and ``bezier.bernstein_basis`` (the controller's and
+        the fits') are the same polynomial and derivatives, extrapolation included."""
+        alpha = np.random.default_rng(2).normal(size=(2, 6))
+        for s in (-0.1, 0.0, 0.37, 1.0, 1.2):
+            for order in (0, 1, 2):
+                np.testing.assert_allclose(bernstein(alpha, s, order), alpha @ bernstein_basis(5, s, order),
+                                           rtol=1e-12, atol=1e-12)
 
 
 class GradientTest(unittest.TestCase):
