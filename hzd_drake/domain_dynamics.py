@@ -32,7 +32,7 @@ def constraint_rows(model: Model, contacts) -> list[tuple[str, str]]:
     return rows
 
 
-def _selection(model: Model, contacts) -> np.ndarray:
+def row_selection(model: Model, contacts) -> np.ndarray:
     """Indices of the J_h rows in ``Model.contact_jacobian``'s (x, z)-per-point layout."""
     order = list(contacts)
     return np.array([2 * order.index(p) + (axis == "z") for p, axis in constraint_rows(model, contacts)], int)
@@ -46,13 +46,13 @@ def locked_indices(model: Model, domain: Domain) -> list[int]:
 def constraint_jacobian(model: Model, q, contacts, locks=()) -> np.ndarray:
     """J_h,v(q) of eq. (1): the contact rows, then one unit row per locked coordinate."""
     n = model.plant.num_velocities()
-    rows = model.contact_jacobian(q, contacts)[_selection(model, contacts)] if contacts else np.zeros((0, n))
+    rows = model.contact_jacobian(q, contacts)[row_selection(model, contacts)] if contacts else np.zeros((0, n))
     return np.vstack([rows, np.eye(n)[list(locks)]])
 
 
 def constraint_jdot_v(model: Model, q, v, contacts, locks=()) -> np.ndarray:
     """J̇_h,v(q, q̇) q̇ of eq. (1) (zero on the locked rows)."""
-    rows = model.contact_jdot_v(q, v, contacts)[_selection(model, contacts)] if contacts else np.zeros(0)
+    rows = model.contact_jdot_v(q, v, contacts)[row_selection(model, contacts)] if contacts else np.zeros(0)
     return np.concatenate([rows, np.zeros(len(locks))])
 
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from hzd_drake.domain_dynamics import constraint_rows
+from hzd_drake.domain_dynamics import constraint_rows, row_selection
 
 FOOT_FRAME = "prosthesis_foot"
 
@@ -60,7 +60,7 @@ class ContactSet:
         self.rows = constraint_rows(model, contacts) if contacts else []
         self.x_rows = np.array([i for i, (_, axis) in enumerate(self.rows) if axis == "x"], int)
         self.z_rows = np.array([i for i, (_, axis) in enumerate(self.rows) if axis == "z"], int)
-        self._selection = np.array([2 * contacts.index(p) + (axis == "z") for p, axis in self.rows], int)
+        self._selection = row_selection(model, contacts)
         arms = self._arms = [_sole_offset(model, p) for p in contacts]
         # (F_gz, M_gy) = M (f_z per contact); invert where it is square, else F_gz alone.
         self._foot = model.plant.GetFrameByName(FOOT_FRAME)
