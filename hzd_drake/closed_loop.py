@@ -38,7 +38,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from hzd_drake import ports
 from hzd_drake.bezier import Bezier
 from hzd_drake.contact_plant import FALL_HEIGHT_FRACTION
-from hzd_drake.controllers.gait import Gait, controller_outputs
+from hzd_drake.controllers.gait import Gait, controller_outputs, has_nodes
 from hzd_drake.controllers.human import HumanController, HumanControllerConfig, HumanStatus
 from hzd_drake.controllers.impedance_human import GAIT_TIME, ImpedanceHuman, ImpedanceHumanConfig, WearerDomain
 from hzd_drake.controllers.prosthesis_controller import GROUND_FORCE_X, PHASE_DOMAIN, PHASE_ENTRY, ProsthesisController
@@ -46,7 +46,6 @@ from hzd_drake.controllers.safety import Status
 from hzd_drake.domain_dynamics import constrained_velocity, constraint_jacobian, place_on_ground
 from hzd_drake.domain_tracker import TRUE_DOMAIN
 from hzd_drake.faults import Wiring, insert_faults
-from hzd_drake.gait import Gait as OptimizedGait
 from hzd_drake.hardware import make_device_emulator, make_hardware_station
 from hzd_drake.hybrid import six_domain_walk
 from hzd_drake.model import Model, ground_springs
@@ -77,7 +76,7 @@ def with_hip_velocity(gait, v_hip: float | None):
     one, nodes and all: the prosthesis controller's fallback reads the gait's torques from them."""
     if v_hip is None:
         return gait
-    if isinstance(gait, OptimizedGait):
+    if has_nodes(gait):
         return replace(gait, domains={**gait.domains, "rts": replace(gait.domains["rts"], v_hip=float(v_hip))})
     return Gait(dict(gait.alpha), dict(gait.phase_range), dict(gait.tau_range), {**gait.v_hip, "rts": float(v_hip)},
                 dict(gait.duration))
@@ -86,9 +85,8 @@ def with_hip_velocity(gait, v_hip: float | None):
 def gait_state(model: Model, gait, domain: str = "rhs", tau: float = 0.0, at_rest: bool = False):
     """A consistent full-model state (q, v) of ``domain`` at phase τ of the gait (module
     docstring); ``at_rest`` gives v = 0. Uses the gait's node states when it has them (τ = 0)."""
-    states = getattr(gait, "states", None)
-    if states is not None and domain in states and tau == 0.0:
-        q, v = (np.asarray(states[domain][key][0], float) for key in ("q", "v"))
+    if has_nodes(gait) and domain in gait.states and tau == 0.0:
+        q, v = (np.asarray(gait.states[domain][key][0], float) for key in ("q", "v"))
         return q, np.zeros_like(v) if at_rest else v
     contacts = six_domain_walk().domain(domain).contacts
     names = output_names(domain)[1]
@@ -275,7 +273,7 @@ HUMANS = ("impedance", "inverse-dynamics")
 
 def _human_controller(model: Model, gait, kind: str | None, config):
     """The human side (``build_closed_loop``'s ``human``)."""
-    kind = kind or ("impedance" if hasattr(gait, "sample") else "inverse-dynamics")
+    kind = kind or ("impedance" if has_nodes(gait) else "inverse-dynamics")
     if kind == "impedance":
         return ImpedanceHuman(model, gait, config)
     if kind == "inverse-dynamics":

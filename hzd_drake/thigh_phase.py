@@ -42,6 +42,7 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from scipy.interpolate import CubicSpline
 
 from hzd_drake import ports
+from hzd_drake.controllers.gait import has_nodes
 from hzd_drake.controllers.gait_signals import SocketKinematics
 from hzd_drake.model import Model
 from hzd_drake.sensors import ThighPhaseConfig
@@ -56,7 +57,7 @@ class ThighLoop:
     """The gait's socket (pitch, pitch rate) over one stride, as periodic splines of gait time."""
 
     def __init__(self, full: Model, sub: Model, gait):
-        if not hasattr(gait, "sample"):
+        if not has_nodes(gait):
             raise ValueError("the thigh phase needs a gait with node trajectories (an optimized gait file)")
         self.period = gait.period
         t = np.linspace(0.0, self.period, max(int(round(self.period / SAMPLE_S)), 8) + 1)

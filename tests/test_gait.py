@@ -15,7 +15,7 @@ import numpy as np
 from hzd_drake import gait as gait_module
 from hzd_drake import human_data as hd
 from hzd_drake.collocation import F_SCALE, U_SCALE, GaitOptions, GaitProgram
-from hzd_drake.controllers.gait import controller_outputs
+from hzd_drake.controllers.gait import controller_outputs, has_nodes
 from hzd_drake.gait import Gait, GaitFileError, load_shipped_gait, shipped_gait_path
 from hzd_drake.gait_optimization import (
     SolveReport,
@@ -114,6 +114,12 @@ class ProtocolTest(GaitTestCase):
         rts = [hd.JOINTS.index(n) for n in output_names("rts")[1]]
         np.testing.assert_array_equal(self.gait.alpha["rhl"], self.gait.segment_alpha["rts_rhl"])
         np.testing.assert_array_equal(self.gait.alpha["rts"], self.gait.segment_alpha["rts_rhl"][rts])
+
+    def test_only_an_optimized_gait_has_nodes(self):
+        from hzd_drake.controllers.gait import human_data_gait
+
+        self.assertTrue(has_nodes(self.gait))
+        self.assertFalse(has_nodes(human_data_gait(self.subject, hd.subject_data(1))))
 
     def test_closed_loop_starts_on_the_first_rhs_node(self):
         from hzd_drake.closed_loop import gait_state

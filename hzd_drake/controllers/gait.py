@@ -43,6 +43,13 @@ class Gait:
     duration: dict
 
 
+def has_nodes(gait) -> bool:
+    """Whether ``gait`` carries node trajectories (an optimized ``hzd_drake.gait.Gait``: ``domains``,
+    ``states``, ``sample``), not only the Bézier outputs of a :class:`GaitLike`. The one test every
+    consumer that needs the nodes uses."""
+    return hasattr(gait, "domains") and hasattr(gait, "sample")
+
+
 PROSTHESIS_POINTS = ("rh", "rt")
 
 

@@ -42,7 +42,7 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from scipy.interpolate import CubicHermiteSpline
 
 from hzd_drake import ports
-from hzd_drake.controllers.gait import controller_outputs
+from hzd_drake.controllers.gait import controller_outputs, has_nodes
 from hzd_drake.controllers.safety import clamp
 from hzd_drake.domain_dynamics import FRICTION_COEFFICIENT, constraint_jacobian, constraint_jdot_v, constraint_rows
 from hzd_drake.hybrid import six_domain_walk
@@ -156,7 +156,7 @@ class _Domain:
 
     def __init__(self, model: Model, gait, name: str, contacts, config: HumanControllerConfig, u_max):
         self.name, self.contacts = name, tuple(contacts)
-        trajectory = getattr(gait, "domains", {}).get(name)
+        trajectory = gait.domains.get(name) if has_nodes(gait) else None
         self.reference = (_NodeReference(model, trajectory, human_task(name)) if trajectory is not None
                           else _BezierReference(model, gait, name, config.torso_pitch))
         self.limits = _ContactLimits(model, contacts, config.friction)

@@ -35,6 +35,7 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem
 
 from hzd_drake import ports
+from hzd_drake.controllers.gait import has_nodes
 from hzd_drake.controllers.human import HumanStatus, declare_state_outputs, set_state_outputs
 from hzd_drake.controllers.safety import clamp
 from hzd_drake.domain_tracker import TRUE_DOMAIN
@@ -67,7 +68,7 @@ class GaitReference:
     stride per cycle."""
 
     def __init__(self, model: Model, gait):
-        if not hasattr(gait, "sample"):
+        if not has_nodes(gait):
             raise ValueError("the impedance human needs a gait with node trajectories (an optimized gait file)")
         self.gait = gait
         self.x = model.index("q_x")

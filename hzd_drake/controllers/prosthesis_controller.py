@@ -39,7 +39,7 @@ from pydrake.systems.framework import BasicVector, EventStatus, LeafSystem
 from hzd_drake import ports
 from hzd_drake.controllers.clf import ResClf
 from hzd_drake.controllers.config import load_config
-from hzd_drake.controllers.gait import controller_outputs, prosthesis_contacts
+from hzd_drake.controllers.gait import controller_outputs, has_nodes, prosthesis_contacts
 from hzd_drake.controllers.gait_signals import TorqueByPhase, node_signals
 from hzd_drake.controllers.id_clf_qp import IdClfQp
 from hzd_drake.controllers.pd import actual_output_rows, output_pd
@@ -104,7 +104,7 @@ class ProsthesisControl:
                  solver: str | None = None):
         if mode not in CONTROLLER_MODES:
             raise ValueError(f"unknown controller mode {mode!r}; modes: {CONTROLLER_MODES}")
-        if mode == "impedance" and not hasattr(gait, "domains"):
+        if mode == "impedance" and not has_nodes(gait):
             raise ValueError("the impedance mode needs a gait with node trajectories (an optimized gait file)")
         self.model, self.mode = model, mode
         self.config = load_config() if config is None else config
@@ -112,7 +112,7 @@ class ProsthesisControl:
         self.limits = SensorLimits(self.config)
         self.domains = [DomainController(model, gait, d, mode, self.config, self.u_max, persistent, solver)
                         for d in ports.DOMAIN_NAMES]
-        if mode != "pd" and hasattr(gait, "domains"):  # node trajectories: the feedforward
+        if mode != "pd" and has_nodes(gait):  # node trajectories: the feedforward
             full = Model(model.subject)
             for d in self.domains:
                 d.feedforward = TorqueByPhase.of(node_signals(full, model, gait, d.name), d.outputs)
