@@ -202,21 +202,9 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
     wiring = Wiring(builder, station, prosthesis.period, {name: io.GetOutputPort(name) for name in (
         ports.ENCODERS, ports.IMU, ports.LOAD_CELL, ports.INSOLE, ports.DOMAIN)},
         prosthesis.GetOutputPort(ports.PROSTHESIS_TORQUE))
-    if true_domain:
-        wiring.sensors[ports.DOMAIN] = s.GetOutputPort(TRUE_DOMAIN)
-    if wearer_clock:
-        if not human.HasOutputPort(GAIT_TIME):
-            raise ValueError("wearer_clock needs a human with a gait clock (the impedance human)")
-        wearer = builder.AddNamedSystem("wearer_domain", WearerDomain(gait))
-        builder.Connect(human.GetOutputPort(GAIT_TIME), wearer.get_input_port())
-        wiring.sensors[ports.DOMAIN] = wearer.get_output_port()
-    insert_faults(faults, wiring)
-    tracker = None
-    if thigh_phase:
-        tracker = builder.AddNamedSystem("thigh_phase", ThighPhaseTracker(  # the walk starts at rhs, τ = 0
-            model, sub, gait, station.config.thigh_phase, prosthesis.period, station.config.imu.period_s, 0.0))
-        builder.Connect(wiring.sensors[ports.IMU], tracker.get_input_port())
-        wiring.sensors[ports.DOMAIN] = tracker.GetOutputPort(ports.DOMAIN)
+    thigh = (ThighPhaseTracker(model, sub, gait, station.config.thigh_phase, prosthesis.period,  # from rhs, τ = 0
+                               station.config.imu.period_s, 0.0) if thigh_phase else None)
+    tracker = _phase_and_faults(builder, wiring, s, human, gait, faults, true_domain, wearer_clock, thigh)
     for name, port in wiring.sensors.items():
         builder.Connect(port, prosthesis.GetInputPort(name))
     for name in (ports.STATE, TRUE_DOMAIN, f"{TRUE_DOMAIN}_time"):
@@ -229,21 +217,51 @@ def build_closed_loop(subject, gait, controller: str = "sensor", *, prosthesis_v
     applied = (builder.AddSystem(ConstantVectorSource(np.zeros(ports.HUMAN_TORQUE_SIZE))).get_output_port()
                if limp_human else human.GetOutputPort(ports.HUMAN_TORQUE))
     builder.Connect(applied, s.GetInputPort(ports.HUMAN_TORQUE))
-    systems = {"station": s, "prosthesis_io": io, "human": human, "prosthesis": prosthesis}
-    step = station.model.plant.time_step()
-    logged = dict(LOGGED)
-    if handrail is not None:
-        systems["support"], logged[ports.SUPPORT_FORCE] = handrail, ("support", ports.SUPPORT_FORCE)
-    if tracker is not None:
-        systems["thigh_phase"], logged[THIGH_PHASE] = tracker, ("thigh_phase", THIGH_PHASE)
-        if human.HasOutputPort(GAIT_TIME):  # the simulated wearer's clock, to measure the estimate by
-            logged[GAIT_TIME] = ("human", GAIT_TIME)
-    loggers = {log: LogVectorOutput(systems[system].GetOutputPort(port), builder, publish_period=step)
-               for log, (system, port) in logged.items()}
+    systems = {"station": s, "prosthesis_io": io, "human": human, "prosthesis": prosthesis, "support": handrail,
+               "thigh_phase": tracker}
+    loggers = _add_loggers(builder, systems, station.model.plant.time_step())
     diagram = builder.Build()
     diagram.set_name("closed_loop")
     return ClosedLoop(diagram, station, human, prosthesis, loggers, model, gait, prosthesis_gait, meshcat,
                       tuple(wiring.setup))
+
+
+def _phase_and_faults(builder, wiring: Wiring, station, human, gait, faults, true_domain: bool, wearer_clock: bool,
+                      thigh: ThighPhaseTracker | None) -> ThighPhaseTracker | None:
+    """The prosthesis's phase (``build_closed_loop``; the insole tracker's unless one of the three
+    options replaces it) and the faults between the station and the controller, in this order: the
+    true domain and the wearer's clock are wired before the faults, so a latency fault delays them
+    as it delays the insole tracker's domain; the ``thigh`` tracker after them, so it reads the IMU
+    the controller sees, faults included. Returns that tracker once added, or None."""
+    if true_domain:
+        wiring.sensors[ports.DOMAIN] = station.GetOutputPort(TRUE_DOMAIN)
+    if wearer_clock:
+        if not human.HasOutputPort(GAIT_TIME):
+            raise ValueError("wearer_clock needs a human with a gait clock (the impedance human)")
+        wearer = builder.AddNamedSystem("wearer_domain", WearerDomain(gait))
+        builder.Connect(human.GetOutputPort(GAIT_TIME), wearer.get_input_port())
+        wiring.sensors[ports.DOMAIN] = wearer.get_output_port()
+    insert_faults(faults, wiring)
+    if thigh is None:
+        return None
+    tracker = builder.AddNamedSystem("thigh_phase", thigh)
+    builder.Connect(wiring.sensors[ports.IMU], tracker.get_input_port())
+    wiring.sensors[ports.DOMAIN] = tracker.GetOutputPort(ports.DOMAIN)
+    return tracker
+
+
+def _add_loggers(builder, systems: dict, step: float) -> dict:
+    """A logger at the plant's step on every ``LOGGED`` output, and on those of the optional
+    systems present (``systems`` maps "support" and "thigh_phase" to None when absent)."""
+    logged = dict(LOGGED)
+    if systems["support"] is not None:
+        logged[ports.SUPPORT_FORCE] = ("support", ports.SUPPORT_FORCE)
+    if systems["thigh_phase"] is not None:
+        logged[THIGH_PHASE] = ("thigh_phase", THIGH_PHASE)
+        if systems["human"].HasOutputPort(GAIT_TIME):  # the simulated wearer's clock, to measure the estimate by
+            logged[GAIT_TIME] = ("human", GAIT_TIME)
+    return {log: LogVectorOutput(systems[system].GetOutputPort(port), builder, publish_period=step)
+            for log, (system, port) in logged.items()}
 
 
 def condition_label(wearer_clock: bool = False, support=None, thigh_phase: bool = False) -> str:
