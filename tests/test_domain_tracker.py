@@ -25,6 +25,7 @@ from hzd_drake.domain_tracker import (
 from hzd_drake.model import CONTACT_POINTS, Model
 from hzd_drake.render import standing_positions
 from hzd_drake.sensors import INSOLE_JOINT, Insole, load_config, noiseless
+from hzd_drake.station import TRUTH, make_station, standing_simulator
 from hzd_drake.subject import REFERENCE_SUBJECTS
 
 CONFIG = load_config()
@@ -178,17 +179,37 @@ class ProsthesisTracker(unittest.TestCase):
         insole = np.array([h + t, tracker.x_heel * h + tracker.x_toe * t])
         np.testing.assert_allclose(heel_toe_loads(insole, tracker.x_heel, tracker.x_toe), (h, t))
 
+    def test_heel_and_toe_loads_are_the_plants_on_the_standing_station(self):
+        """Independent of the tracker's own geometry: the split of the true insole reading is the
+        plant's contact force at rh and rt (heel behind, toe ahead of the insole point)."""
+        station = make_station(REFERENCE_SUBJECTS[1], noiseless(CONFIG))
+        simulator = standing_simulator(station)
+        simulator.AdvanceTo(1.0)
+        root = simulator.get_context()
+        tracker = self.tracker()
+        self.assertLess(tracker.x_heel, 0.0)
+        self.assertGreater(tracker.x_toe, 0.0)
+        plant = station.diagram.GetOutputPort(CONTACT_FORCES).Eval(root).reshape(-1, 2)[:2, 1]  # rh, rt: f_z
+        self.assertTrue(np.all(plant > 50.0), plant)  # both loaded, so a swap would show
+        insole = station.diagram.GetOutputPort(TRUTH[ports.INSOLE]).Eval(root)
+        np.testing.assert_allclose(heel_toe_loads(insole, tracker.x_heel, tracker.x_toe), plant, atol=3.0)
+
     def test_reproduces_the_cycle_and_times_the_swing(self):
-        rows = [(t + c * STRIDE, h, toe) for c in range(2) for t, h, toe in FOOT_CYCLE]
-        seen, anomalies = self.run_script(rows, 2 * STRIDE + 0.1)
-        self.assertEqual([d for _, d in seen], list(NAMES) * 2)
-        self.assertEqual(anomalies, 0)
-        entered = dict((d, t) for t, d in seen[6:])  # second cycle: the stride has been measured
-        lag = 0.5 * (CONFIG.insole.average_scans - 1) * CONFIG.insole.scan_period_s
-        self.assertLess(entered["rhs"] - (STRIDE + 0.10), lag + 0.03)  # detection latency
-        # the guard is checked once a tick and must then persist for the debounce: ≤ 2 ticks late
-        late = entered["lhl"] - entered["lts"] - CONFIG.prosthesis_tracker.lts_fraction * STRIDE
-        self.assertTrue(0.0 <= late <= 2 * CONFIG.prosthesis_tracker.period_s + 1e-9, late)
+        """At the nominal stride and at a slower one: the lts → lhl guard of the second cycle runs
+        on the stride measured between the two strikes, not on the configured nominal one."""
+        self.assertNotEqual(CONFIG.prosthesis_tracker.nominal_stride_s, 1.3)
+        for stride in (STRIDE, 1.3):
+            with self.subTest(stride=stride):
+                rows = [(t + c * stride, h, toe) for c in range(2) for t, h, toe in FOOT_CYCLE]
+                seen, anomalies = self.run_script(rows, 2 * stride + 0.1)
+                self.assertEqual([d for _, d in seen], list(NAMES) * 2)
+                self.assertEqual(anomalies, 0)
+                entered = dict((d, t) for t, d in seen[6:])  # second cycle: the stride has been measured
+                lag = 0.5 * (CONFIG.insole.average_scans - 1) * CONFIG.insole.scan_period_s
+                self.assertLess(entered["rhs"] - (stride + 0.10), lag + 0.03)  # detection latency
+                # the guard is checked once a tick and must then persist for the debounce: ≤ 2 ticks late
+                late = entered["lhl"] - entered["lts"] - CONFIG.prosthesis_tracker.lts_fraction * stride
+                self.assertTrue(0.0 <= late <= 2 * CONFIG.prosthesis_tracker.period_s + 1e-9, late)
 
     def test_chattering_heel_does_not_make_it_chatter(self):
         """The heel bouncing 0 / 100 N every 2 ms for 60 ms before it settles."""
