@@ -18,6 +18,8 @@ from hzd_drake.hardware import (
     FAULT,
     SAFETY_STATUS,
     SENSOR_STREAMS,
+    WAITING,
+    _force_torque,
     make_device_emulator,
     make_hardware_station,
     stream_periods,
@@ -32,6 +34,7 @@ from hzd_drake.subject import REFERENCE_SUBJECTS
 SUBJECT = REFERENCE_SUBJECTS[1]
 CONFIG = load_config()
 CONTROL_PERIOD_S = 1.0 / 111.0  # paper §V
+DAMPING = -CONFIG.safety.fault_damping_nm_s_per_rad * np.array([0.5, -1.0])  # the fault torque at rates (0.5, −1)
 
 
 class Messages(unittest.TestCase):
@@ -104,6 +107,11 @@ class Bench:
         safety = self.diagram.GetSubsystemByName("hardware_station").GetSubsystemByName("safety_filter")
         return safety.GetOutputPort("command").Eval(safety.GetMyContextFromRoot(self.simulator.get_context()))
 
+    def statuses(self, after: float = -1.0):
+        """The logged safety status at the samples after time ``after``."""
+        log = self.status.FindLog(self.simulator.get_context())
+        return log.data()[0][log.sample_times() > after]
+
     def fault_time(self):
         log = self.status.FindLog(self.simulator.get_context())
         faults = np.flatnonzero(log.data()[0] == FAULT)
@@ -131,14 +139,32 @@ class Watchdog(unittest.TestCase):
         bench.run(0.15, streams=others, encoder_rates=(0.5, -1.0))
         missed = bench.fault_time() - (stop + CONFIG.imu.period_s)  # from the first missing message
         self.assertLessEqual(missed, CONTROL_PERIOD_S)
-        np.testing.assert_allclose(bench.command(), -CONFIG.safety.fault_damping_nm_s_per_rad * np.array([0.5, -1.0]))
+        # and not before the configured number of messages is missing
+        self.assertGreaterEqual(bench.fault_time() - stop,
+                                CONFIG.safety.missed_messages * CONFIG.imu.period_s - CONFIG.safety.period_s)
+        np.testing.assert_allclose(bench.command(), DAMPING)
+
+    def test_a_fault_latches_when_the_streams_come_back(self):
+        bench = Bench([10.0, -10.0])
+        bench.run(0.1)
+        bench.run(0.15, streams=())
+        fault = bench.fault_time()
+        bench.run(0.3, encoder_rates=(0.5, -1.0))
+        self.assertTrue(np.all(bench.statuses(after=fault) == FAULT))
+        np.testing.assert_allclose(bench.command(), DAMPING)  # not the 10 N·m request
+
+    def test_it_waits_for_every_stream(self):
+        """Zero torque until each sensor stream has been seen once: here the insole never is."""
+        bench = Bench([10.0, -10.0])
+        bench.run(0.1, streams=[s.port for s in SENSOR_STREAMS if s.port != ports.INSOLE])
+        self.assertTrue(np.all(bench.statuses() == WAITING))
+        np.testing.assert_array_equal(bench.command(), [0.0, 0.0])
 
     def test_a_non_finite_request_faults(self):
         bench = Bench([np.nan, 0.0])
-        bench.run(0.02)
+        bench.run(0.02, encoder_rates=(0.5, -1.0))
         self.assertIsNotNone(bench.fault_time())
-        self.assertTrue(np.all(np.isfinite(bench.command())))
-
+        np.testing.assert_allclose(bench.command(), DAMPING)
 
     def test_the_fault_damping_ignores_implausible_rates(self):
         """A fresh encoder message can still carry a NaN or absurd rate: the fault command is then
@@ -198,7 +224,8 @@ class EndToEnd(unittest.TestCase):
         builder.Connect(prosthesis.GetOutputPort(ports.ENCODERS), controller.get_input_port())
         builder.Connect(controller.get_output_port(), prosthesis.GetInputPort(ports.PROSTHESIS_TORQUE))
         logs = [LogVectorOutput(port, builder, 0.0005) for port in
-                (controller.get_output_port(), device.GetOutputPort(ports.STATE), prosthesis.GetOutputPort(ports.DOMAIN))]
+                (controller.get_output_port(), device.GetOutputPort(ports.STATE), prosthesis.GetOutputPort(ports.DOMAIN))
+                + tuple(prosthesis.GetOutputPort(name) for name in (ports.LOAD_CELL, ports.IMU, ports.INSOLE))]
         simulator = Simulator(builder.Build())
         root = simulator.get_mutable_context()
         device.GetInputPort(ports.HUMAN_TORQUE).FixValue(device.GetMyMutableContextFromRoot(root), np.zeros(4))
@@ -206,15 +233,31 @@ class EndToEnd(unittest.TestCase):
         station.model.plant.SetPositions(plant_context, standing_positions(station.model))
         station.lock_joints(root, HUMAN_ACTUATORS)  # the human stands still; the prosthesis moves
         simulator.AdvanceTo(0.3)
+        self.times = logs[0].FindLog(root).sample_times()
         return [log.FindLog(root).data() for log in logs]
 
     def test_same_torques_through_lcm_as_direct(self):
         direct, hardware = self.run_loop(False), self.run_loop(True)
-        torque, state, domain = (np.abs(a - b).max() for a, b in zip(direct, hardware))
+        torque, state, domain = (np.abs(a - b).max() for a, b in zip(direct[:3], hardware[:3]))
         self.assertGreater(np.abs(direct[0]).max(), 1.0)  # the controller does work
         self.assertLess(torque, 1e-9)
         self.assertLess(state, 1e-9)
         self.assertEqual(domain, 0.0)
+
+    def test_every_sensor_reads_the_same_through_lcm(self):
+        """Load cell, IMU and insole decoded by the hardware station equal the simulated station's
+        ports (after the first messages arrived): a sign or channel swap in a codec shows here,
+        where a round trip through the same codec cannot show it."""
+        direct, hardware = self.run_loop(False), self.run_loop(True)
+        arrived = self.times > 0.01
+        for name, a, b in zip((ports.LOAD_CELL, ports.IMU, ports.INSOLE), direct[3:], hardware[3:]):
+            self.assertGreater(np.abs(a[:, arrived]).max(), 0.01, name)  # a real reading, not zeros
+            np.testing.assert_array_equal(a[:, arrived], b[:, arrived], err_msg=name)
+
+    def test_the_wrench_message_keeps_the_planar_signs(self):
+        """The device's convention, pinned: (f_x, f_z, m about −y) → message (fx, fz, ty = −m)."""
+        message = _force_torque(0.0, [1.0, 2.0, 3.0])
+        self.assertEqual((message.fx, message.fz, message.ty), (1.0, 2.0, -3.0))
 
 
 if __name__ == "__main__":
