@@ -342,6 +342,15 @@ class ShippedGaitTest(unittest.TestCase):
             with self.assertRaisesRegex(GaitFileError, "no shipped gait for subject 1 yet"):
                 load_shipped_gait(1)
 
+    def test_both_satisfy_their_program_on_today_s_model(self):
+        """The gaits every walk and the certificate use, re-evaluated constraint by constraint
+        (issue 4's criterion: ≤ 10⁻⁶; they were saved at 1.0·10⁻⁸ and 5.0·10⁻⁸)."""
+        for number in (1, 2):
+            with self.subTest(subject=number):
+                gait = load_shipped_gait(number)
+                self.assertEqual(gait.options.intervals, 16)
+                self.assertLess(gait.reevaluate(gait.program()), 1e-6)
+
 
 class CoarseMeshExampleGaitsTest(unittest.TestCase):
     """``examples/gaits``: both subjects on 8 intervals, the gaits shipped until session 16 (every

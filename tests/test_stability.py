@@ -191,23 +191,24 @@ class ClosedLoopRuns(Fixture):
 
 
 class ShippedGaitCycle(unittest.TestCase):
-    """One cycle of subject 1's shipped gait on the exact model (the certificate's closed loop,
+    """One cycle of each shipped gait on the exact model (the certificate's closed loop,
     the toe strikes on the clock): all six domains in the cycle's order, each guard close to the
     gait's own time, and back at rhs within the gait's mesh error of its start (with the free
     swing springs of this default model: their sag, docs/findings.md §3). The full certificate
     (34 cycles, ~3 min on one core) is ``hzd-drake stability``; its result is in findings §3."""
 
     def test_one_cycle_returns_near_its_start(self):
-        model, gait = Model(SUBJECT), load_shipped_gait(1)
-        P = ReturnMap(ClosedLoop(model, gait, accuracy=1e-7), max_time=2.0 * gait.period)
-        z0 = P.project(P.to_section(*gait_state(model, gait)))
-        passage = P.cycle(z0)
-        self.assertEqual(passage.failure, "")
-        self.assertEqual(passage.domains, ["rhs", "rts", "rhl", "lhs", "lts", "lhl", "rhs"])
-        planned = np.cumsum([gait.domains[d].duration for d in passage.domains[:-1]])
-        np.testing.assert_allclose([t.time for t in passage.transitions], planned, atol=1e-3)  # here 3.4e-4 s
-        error = np.abs(P.end_state(passage) - z0).max()
-        self.assertLess(error, 2e-3)  # here 3.6e-4 (7.7e-4 as a 2-norm)
+        for number in (1, 2):  # guards here 3.4e-4 and 1.9e-4 s off, errors 3.6e-4 and 2.4e-4
+            with self.subTest(subject=number):
+                model, gait = Model(REFERENCE_SUBJECTS[number]), load_shipped_gait(number)
+                P = ReturnMap(ClosedLoop(model, gait, accuracy=1e-7), max_time=2.0 * gait.period)
+                z0 = P.project(P.to_section(*gait_state(model, gait)))
+                passage = P.cycle(z0)
+                self.assertEqual(passage.failure, "")
+                self.assertEqual(passage.domains, ["rhs", "rts", "rhl", "lhs", "lts", "lhl", "rhs"])
+                planned = np.cumsum([gait.domains[d].duration for d in passage.domains[:-1]])
+                np.testing.assert_allclose([t.time for t in passage.transitions], planned, atol=1e-3)
+                self.assertLess(np.abs(P.end_state(passage) - z0).max(), 2e-3)
 
 
 class JacobianAndEigenvalues(unittest.TestCase):
