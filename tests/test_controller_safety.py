@@ -99,6 +99,12 @@ class FallbackTest(unittest.TestCase):
             command = tick(mode, load_cell=np.array([np.nan, 0.0, 0.0]))
             self.assertEqual(command.status, expected, mode)
             assert_safe(self, command)
+        # off the surface, where the PD law's torque is not ~0: the fallback is that torque
+        off = ENCODERS + 0.3
+        command, pd = tick("sensor", encoders=off, load_cell=np.array([np.nan, 0.0, 0.0])), tick("pd", encoders=off)
+        self.assertEqual(command.status, Status.BAD_FORCE)
+        self.assertGreater(np.abs(pd.torque).max(), 1.0)
+        np.testing.assert_allclose(command.torque, pd.torque)
 
     def test_bad_state_gives_damping_or_zero(self):
         command = tick("sensor", imu=np.array([np.nan, 0.0, 0.0, 0.0]))
@@ -108,10 +114,24 @@ class FallbackTest(unittest.TestCase):
         np.testing.assert_array_equal(command.torque, 0.0)
 
     def test_unknown_domain_gives_damping(self):
+        damping = np.clip(-CONTROLS["sensor"].config.damping * ENCODERS[2:], -U_MAX, U_MAX)
+        self.assertGreater(np.abs(damping).max(), 0.1)  # distinguishable from zero torque
         for bad in (6, -1, 2.5, np.nan, [1, 2]):
             command = tick("sensor", domain=bad)
             self.assertEqual(command.status, Status.BAD_DOMAIN, bad)
-            assert_safe(self, command)
+            np.testing.assert_allclose(command.torque, damping)
+
+    def test_misshapen_or_implausible_sensor_vectors(self):
+        """The shape branch of the plausibility check and finite rates beyond ``max_abs_rate``,
+        which the fuzz test below reaches only by chance: damping while the encoder rates are
+        usable, else zero."""
+        config = CONTROLS["sensor"].config
+        damping = np.clip(-config.damping * ENCODERS[2:], -U_MAX, U_MAX)
+        for bad, expected in ((dict(imu=np.append(IMU, 0.0)), damping), (dict(encoders=ENCODERS[:3]), 0.0),
+                              (dict(encoders=np.array([*ENCODERS[:2], 2.5 * config.max_abs_rate, 0.0])), 0.0)):
+            command = tick("sensor", **bad)
+            self.assertEqual(command.status, Status.BAD_STATE, bad)
+            np.testing.assert_allclose(command.torque, expected)
 
     def test_huge_gains_are_clamped(self):
         control = ProsthesisControl(MODEL, GAIT, "pd", CONTROLS["pd"].config.replace(pd_kp=1e9))
