@@ -121,8 +121,9 @@ class ForceMapTest(unittest.TestCase):
 
 
 def kkt_residuals(solution):
-    """(stationarity, primal, complementarity) of the QP from its data and Drake's duals
-    (∇f = Σ y_i ∇g_i; y ≥ 0 on an active lower bound, ≤ 0 on an active upper bound)."""
+    """(stationarity, primal, complementarity, dual feasibility) of the QP from its data and Drake's
+    duals (∇f = Σ y_i ∇g_i; y ≥ 0 on an active lower bound, ≤ 0 on an active upper bound, so ≤ 0
+    on the CLF row A_in x ≤ b_in; the bounds' signs are in the complementarity's slack)."""
     d, x = solution.data, solution.x
     y_eq, y_in, y_box = solution.duals()
     stationarity = d.hessian @ x + d.gradient - d.A_eq.T @ y_eq - d.A_in.T @ y_in - y_box
@@ -135,7 +136,8 @@ def kkt_residuals(solution):
     # Relative to the multipliers: an active bound with dual ρ = 100 (ζ ≥ 0) and OSQP's 1e-7
     # primal tolerance give 1e-5 in absolute terms.
     dual_scale = 1.0 + max(np.abs(y_in).max(), np.abs(y_box).max())
-    return np.abs(stationarity).max() / scale, primal, complementarity / dual_scale
+    return (np.abs(stationarity).max() / scale, primal, complementarity / dual_scale,
+            max(0.0, y_in.max()) / dual_scale)
 
 
 class IdClfQpTest(unittest.TestCase):
@@ -172,14 +174,17 @@ class IdClfQpTest(unittest.TestCase):
                 self.assertTrue(np.all(np.abs(solution.u) <= MODEL.effort_limits() + 1e-9))
 
     def test_kkt_conditions_hold_with_the_solvers_duals(self):
-        worst = np.zeros(3)
+        worst, active = np.zeros(4), 0
         for mode, control, domain, (encoders, imu, t) in self.cases():
             _, (_, solution, _) = solve(control, domain, encoders, imu, t)
             worst = np.maximum(worst, kkt_residuals(solution))
-        stationarity, primal, complementarity = worst
+            active += bool(solution.duals()[1].min() < -1e-3)
+        stationarity, primal, complementarity, dual = worst
         self.assertLess(stationarity, 1e-6)
         self.assertLess(primal, EPS_ABS)
         self.assertLess(complementarity, 1e-6)
+        self.assertLess(dual, 1e-8)
+        self.assertGreater(active, 0)  # the CLF row binds in some cases, so its dual's sign is tested
 
     def test_a_second_solver_and_a_rebuilt_program_give_the_same_solution(self):
         others = {(mode, kind): ProsthesisControl(MODEL, GAIT, mode, **kw)
@@ -469,13 +474,14 @@ class OptimizedGaitTest(unittest.TestCase):
                 clf = control.domains[index(domain)].clf
                 xi = clf.xi(s.y1, s.y2, s.y2_dot)
                 v_dot = clf.LfV(xi) + clf.LgV(xi) @ (s.Jdot_v + s.J @ solution.qdd)
-                stationarity, primal, complementarity = kkt_residuals(solution)
+                stationarity, primal, complementarity, dual = kkt_residuals(solution)
                 with self.subTest(domain=domain, node=k):
                     self.assertEqual(command.status, Status.OK)
                     self.assertLess(np.abs(residual).max(), 1e-8)
                     self.assertLessEqual(v_dot, -clf.rate * clf.V(xi) + solution.zeta + 1e-6 * (1 + abs(v_dot)))
                     self.assertLess(max(stationarity, complementarity), 1e-6)
                     self.assertLess(primal, 1e-8)
+                    self.assertLess(dual, 1e-8)
                     np.testing.assert_allclose(other.x[:-1], solution.x[:-1], atol=1e-5 * (1 + np.abs(solution.x[:-1]).max()))
 
 
