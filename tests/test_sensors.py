@@ -19,6 +19,8 @@ from hzd_drake.sensors import (
     Encoders,
     Insole,
     InsoleConfig,
+    LoadCell,
+    ThighImu,
     EncoderConfig,
     imu_truth,
     load_config,
@@ -203,6 +205,37 @@ class Noise(unittest.TestCase):
         for name in a:
             np.testing.assert_array_equal(a[name], b[name])
         self.assertGreater(np.abs(a[ports.LOAD_CELL] - a["true_load_cell"]).max(), 1e-3)
+
+    def test_noise_and_bias_have_the_configured_sizes(self):
+        """2000 samples of the thigh IMU and the load cell on a fixed state: the errors' means are
+        the configured biases and their standard deviations the configured noise, channel by
+        channel (a swapped or dropped channel shows)."""
+        config, model, n = load_config(), Model(SUBJECT), 2000
+        x = np.concatenate([standing_positions(model), 0.1 * np.ones(model.plant.num_velocities())])
+        c = config.imu
+        cases = (
+            (ThighImu(model, c), c.period_s, [c.pitch_bias_rad, c.pitch_rate_bias_rad_s, 0.0, 0.0],
+             [c.pitch_noise_rad, c.pitch_rate_noise_rad_s, c.velocity_noise_m_s, c.velocity_noise_m_s]),
+            (LoadCell(model, config.load_cell), config.load_cell.period_s, [0.0, 0.0, 0.0],
+             [config.load_cell.force_noise_n, config.load_cell.force_noise_n, config.load_cell.moment_noise_nm]),
+        )
+        for sensor, period, bias, std in cases:
+            with self.subTest(sensor=type(sensor).__name__):
+                self.assertGreater(min(std), 0.0)
+                context = sensor.CreateDefaultContext()
+                sensor.GetInputPort("state").FixValue(context, x)
+                if sensor.HasInputPort("reaction_forces"):
+                    forces = [SpatialForce.Zero() for _ in range(model.plant.num_joints())]
+                    sensor.GetInputPort("reaction_forces").FixValue(context, forces)
+                truth = sensor.GetOutputPort("truth").Eval(context).copy()
+                errors = []
+                for k in range(n):
+                    context.SetTime(k * period)
+                    errors.append(sensor.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector() - truth)
+                errors = np.array(errors)
+                within = np.abs(errors.mean(axis=0) - bias) <= 4 * np.asarray(std) / np.sqrt(n)  # per channel
+                self.assertTrue(np.all(within), (errors.mean(axis=0), bias))
+                np.testing.assert_allclose(errors.std(axis=0), std, rtol=0.1)
 
 
 if __name__ == "__main__":
