@@ -157,7 +157,7 @@ def load_config(path: Path | str = CONFIG_PATH) -> StationConfig:
 
 
 _POSITIVE = {"counts_per_rev", "period_s", "scan_period_s", "nominal_stride_s", "missed_messages", "slew_nm_per_s",
-             "gain_per_s", "max_step_s", "regularization", "acquire_window_s"}
+             "max_abs_rate_rad_s", "gain_per_s", "max_step_s", "regularization", "acquire_window_s"}
 _SIGNED = {"pitch_bias_rad", "pitch_rate_bias_rad_s"}
 _FRACTIONS = {"unload_fraction", "lts_fraction"}
 

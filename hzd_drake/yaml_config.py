@@ -1,7 +1,8 @@
 """Strict loading of the YAML configuration files (``config/controller.yaml``,
 ``config/sensors.yaml``) into dataclasses: every field of the schema is required, unknown keys
-are refused, every value must have its field's type and every number must be finite. Each error
-is a :class:`ConfigError` naming the file and the dotted key (DESIGN §6, bad input).
+are refused, every value must have its field's type and every number must be finite (a number
+written as a string is read as that number: YAML 1.1 gives 1e-6 as one). Each error is a
+:class:`ConfigError` naming the file and the dotted key (DESIGN §6, bad input).
 
 The schemas' field types must be real types (no ``from __future__ import annotations``):
 ``float``, ``int``, ``str``, ``list[...]`` of those, or a nested dataclass.

@@ -556,6 +556,7 @@ CONTROLLER_CASES = {
     "NaN": (_yaml_edit("k_d: 20.0", "k_d: .nan"), "k_d must be finite, got nan"),
     "infinity": (_yaml_edit("sigma: 1.0e-6", "sigma: .inf"), "sigma must be finite, got inf"),
     "unknown solver": (_yaml_edit("solver: osqp", "solver: gurobi"), "solver must be one of ('osqp', 'clarabel')"),
+    "bool for a number": (_yaml_edit("k_p: 100.0", "k_p: true"), "k_p must be a number, got True"),
     "not YAML": (lambda t: t + "k_v: [1\n", "is not valid YAML"),
     "empty": (lambda t: "", "the file must be a mapping of keys to values, got NoneType"),
 }
@@ -589,6 +590,10 @@ SENSOR_CASES = {
                               "safety.torque_limit_nm must be two limits > 0 (knee, ankle), got [-140.0, 160.0]"),
     "one torque limit": (_yaml_edit("torque_limit_nm: [140.0, 160.0]", "torque_limit_nm: [140.0]"),
                          "safety.torque_limit_nm must be two limits > 0"),
+    "bad list item": (_yaml_edit("torque_limit_nm: [140.0, 160.0]", "torque_limit_nm: [140.0, high]"),
+                      "safety.torque_limit_nm[1] must be a number, got 'high'"),
+    "no plausible rate": (_yaml_edit("max_abs_rate_rad_s: 40.0", "max_abs_rate_rad_s: 0"),
+                          "safety.max_abs_rate_rad_s must be > 0, got 0.0"),
     "NaN": (_yaml_edit("slew_nm_per_s: 5000.0", "slew_nm_per_s: .nan"), "safety.slew_nm_per_s must be finite, got nan"),
     "fraction above 1": (_yaml_edit("lts_fraction: 0.19", "lts_fraction: 19"),
                          "prosthesis_tracker.lts_fraction must be between 0 and 1, got 19.0"),
@@ -597,6 +602,15 @@ SENSOR_CASES = {
     "no scans": (_yaml_edit("average_scans: 32", "average_scans: 0"), "insole.average_scans must be at least 1, got 0"),
     "negative seed": (_yaml_edit("seed: 12", "seed: -12"), "load_cell.seed must be ≥ 0, got -12"),
 }
+
+
+def test_an_exponent_without_a_decimal_point_is_a_number(tmp_path):
+    """YAML 1.1 (Drake's loader) reads 1e-6 as the string '1e-6'; the schema's float takes it."""
+    path = tmp_path / "controller.yaml"
+    text = Path(controller_config.default_config_path()).read_text()
+    assert "sigma: 1.0e-6" in text
+    path.write_text(text.replace("sigma: 1.0e-6", "sigma: 1e-6"))
+    assert controller_config.load_config(path).sigma == 1e-6
 
 
 @pytest.mark.parametrize("case", SENSOR_CASES)
