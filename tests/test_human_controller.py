@@ -92,10 +92,14 @@ class OptimizedGait(unittest.TestCase):
                     with self.subTest(subject=number, domain=name, node=k):
                         np.testing.assert_allclose(command.task.y, 0.0, atol=1e-9)
                         np.testing.assert_allclose(command.task.ydot, 0.0, atol=1e-7)
-                        if command.status == HumanStatus.EXACT:
-                            exact += 1
-                            np.testing.assert_allclose(command.torque, d.u[k, :4], atol=5.0)
-            self.assertGreater(exact, 0.75 * total)  # the comparison covers most of the gait
+                        self.assertEqual(command.status, HumanStatus.EXACT)
+                        exact += 1
+                        # Exact in double support (rhs, lhs); with a sole in the air within a few N·m
+                        # (here ≤ 4.1), where the NLP holds the swinging sole's spring at rest
+                        # (collocation docstring) and this controller's model leaves it free.
+                        atol = 1e-6 * (1 + np.abs(d.u[k, :4]).max()) if name in ("rhs", "lhs") else 5.0
+                        np.testing.assert_allclose(command.torque, d.u[k, :4], atol=atol)
+            self.assertEqual(exact, total)
 
 
 class Safety(Fixture):
