@@ -755,3 +755,15 @@ def test_a_failed_write_leaves_nothing_and_exits_2(capsys, tmp_path):
         assert_refused(capsys, "No space left on device", "model", "--subject", "1", "--out", out)
     assert files_under(tmp_path) == ["urdf"]
     assert list(out.iterdir()) == []
+
+
+def test_an_atomic_write_gets_the_umask_s_permissions(tmp_path):
+    """The temporary file is created 0600 (mkstemp); what lands has the mode a plain open() would
+    give it, so results stay readable by the group and others as the user's umask allows."""
+    old = os.umask(0o022)
+    try:
+        target = atomic.write_text(tmp_path / "table.md", "x")
+    finally:
+        os.umask(old)
+    assert target.read_text() == "x"
+    assert target.stat().st_mode & 0o777 == 0o644
