@@ -218,6 +218,28 @@ class ProsthesisTracker(unittest.TestCase):
         self.assertEqual([d for _, d in seen], list(NAMES))
         self.assertEqual(anomalies, 0)
 
+    def test_a_domain_lasts_at_least_the_minimum_dwell(self):
+        """The toe lands 20 ms after the heel, once rhs has been entered (sooner, the insole's
+        average shows heel and toe together: a flat-foot strike): rts is proposed at once but
+        entered only once rhs has lasted ``min_dwell_s`` (here 36 ms; without it, 18 ms)."""
+        rows = [(0.10, 300, 0), (0.12, 300, 300)] + [r for r in FOOT_CYCLE if r[0] > 0.2]
+        seen, _ = self.run_script(rows, 1.2)
+        entered = dict((d, t) for t, d in seen)
+        dwell = CONFIG.prosthesis_tracker.min_dwell_s
+        self.assertGreater(dwell, 2 * CONFIG.prosthesis_tracker.period_s)  # longer than the debounce's reach
+        self.assertGreaterEqual(entered["rts"] - entered["rhs"], dwell - 1e-9)
+        self.assertLess(entered["rts"] - entered["rhs"], dwell + CONFIG.prosthesis_tracker.period_s + 1e-9)
+
+    def test_an_implausible_stride_is_not_measured(self):
+        """Strikes 3 × the nominal stride apart (a pause, not a stride): the lts guard keeps the
+        nominal stride."""
+        nominal = CONFIG.prosthesis_tracker.nominal_stride_s
+        rows = [(t + c * 3 * nominal, h, toe) for c in range(2) for t, h, toe in FOOT_CYCLE]
+        seen, _ = self.run_script(rows, 6 * nominal + 0.1)
+        entered = dict((d, t) for t, d in seen[6:])
+        late = entered["lhl"] - entered["lts"] - CONFIG.prosthesis_tracker.lts_fraction * nominal
+        self.assertTrue(0.0 <= late <= 2 * CONFIG.prosthesis_tracker.period_s + 1e-9, late)
+
     def test_a_flat_foot_strike_is_reported_as_a_skipped_domain(self):
         rows = [(0.10, 300, 300), (0.40, 0, 700), (0.60, 0, 300), (0.72, 0, 0)]
         seen, anomalies = self.run_script(rows, 1.2)
