@@ -186,6 +186,26 @@ class IdClfQpTest(unittest.TestCase):
         self.assertLess(dual, 1e-8)
         self.assertGreater(active, 0)  # the CLF row binds in some cases, so its dual's sign is tested
 
+    def test_a_faster_clf_binds_in_every_domain_with_the_kkt_conditions(self):
+        """With the CLF's rate ×10/3 (ε 0.03) its row is active in every domain at some perturbed
+        state; there too the KKT conditions hold, the row's multiplier ≤ 0, and the bounds within
+        OSQP's tolerance, which is relative to the rows' size (ε_abs + ε_rel · |A x|)."""
+        control = ProsthesisControl(MODEL, GAIT, "sensor", CONFIG.replace(clf_epsilon=0.03))
+        for domain in ports.DOMAIN_NAMES:
+            active = 0
+            for seed, tau in enumerate(TAUS):
+                _, (_, solution, _) = solve(control, domain, *perturbed(domain, tau, seed))
+                stationarity, primal, complementarity, dual = kkt_residuals(solution)
+                d = solution.data
+                size = 1.0 + np.abs(d.b_in).max() + (np.abs(d.A_in) @ np.abs(solution.x)).max()
+                with self.subTest(domain=domain, tau=tau):
+                    self.assertLess(stationarity, 1e-6)
+                    self.assertLess(primal, EPS_ABS * size)
+                    self.assertLess(complementarity, 1e-5)
+                    self.assertLess(dual, 1e-8)
+                active += bool(solution.duals()[1].min() < -1e-3)
+            self.assertGreater(active, 0, domain)
+
     def test_a_second_solver_and_a_rebuilt_program_give_the_same_solution(self):
         others = {(mode, kind): ProsthesisControl(MODEL, GAIT, mode, **kw)
                   for mode in CONTROL for kind, kw in (("clarabel", {"solver": "clarabel"}), ("rebuilt", {"persistent": False}))}
